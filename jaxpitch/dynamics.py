@@ -28,6 +28,8 @@ against a literal evaluation of eqs. (1)-(3) with autodiff derivatives of T_n.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -164,19 +166,243 @@ def newton_euler_time_last(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=N
     return jnp.sum(_newton_euler_bodies(arm, q_t, qd_t, qdd_t, ball, gravity), axis=0)
 
 
+class TrunkMotion(NamedTuple):
+    """The motion of frame 4 (the shoulder, before the arm joints) from theta0..theta4, time last.
+
+    rot: world rotation of frame 4 (3, 3, T); pos: its origin [m] (3, T);
+    w [rad/s], v [m/s]: its spatial velocity in Plucker coordinates at the
+    world origin (3, T) each; aw [rad/s^2], av [m/s^2]: its spatial acceleration
+    there with gravity folded in (a_{-1} = (0, -g), Featherstone 2008 sec. 5.3)
+    (3, T) each; twist_w, twist_v: world twists of joints 0..4 (5, 3, T) each.
+
+    The trunk joints carry no mass (paper, Table 1), so they enter the arm's
+    dynamics only through this motion; the objective keeps theta0..4 fixed and
+    computes this once per initial motion (:func:`trunk_motion`).
+    """
+
+    rot: jax.Array
+    pos: jax.Array
+    w: jax.Array
+    v: jax.Array
+    aw: jax.Array
+    av: jax.Array
+    twist_w: jax.Array
+    twist_v: jax.Array
+
+
+def trunk_motion(arm: ArmModel, q_t, qd_t, qdd_t, gravity=None) -> TrunkMotion:
+    """Frame 4's pose, spatial velocity and acceleration from the trunk joints, time last.
+
+    Args: q_t [m, rad], qd_t, qdd_t: (12, T) (only rows 0..4 matter);
+    gravity: (3,) [m/s^2], default presets.GRAVITY.
+    Source: the forward pass of Featherstone (2008) Table 5.1 over joints 0..4.
+    """
+    c = chain(arm, q_t)
+    sw, sv = _joint_twists(c)
+    sw, sv = sw[:5], sv[:5]
+    dw, dv = sw * qd_t[:5, None, :], sv * qd_t[:5, None, :]
+    cw, cv = jax.vmap(_cross_motion)(jnp.cumsum(dw, axis=0), jnp.cumsum(dv, axis=0), dw, dv)
+    g = _gravity(q_t.dtype, gravity)
+    aw = jnp.sum(sw * qdd_t[:5, None, :] + cw, axis=0)
+    av = jnp.sum(sv * qdd_t[:5, None, :] + cv, axis=0) - g[:, None]
+    return TrunkMotion(rot=c.rot[4], pos=c.pos[4], w=jnp.sum(dw, axis=0), v=jnp.sum(dv, axis=0),
+                       aw=aw, av=av, twist_w=sw, twist_v=sv)
+
+
+class ArmForces(NamedTuple):
+    """What one arm pass returns, time last.
+
+    tau_free: generalised forces of the segments alone [N, N m] (12, T);
+    tau_ball: the held ball's own share (tau_held = tau_free + tau_ball)
+    (12, T), zero without a ball; ball_position [m], ball_velocity [m/s]: the
+    ball centre in the right-handed world (3, T) (zero without a ball; a
+    left arm's outputs are the mirror image, y negated).
+    """
+
+    tau_free: jax.Array
+    tau_ball: jax.Array
+    ball_position: jax.Array
+    ball_velocity: jax.Array
+
+
+# The arm pass works on vectors as 3-tuples of arrays (one array per component,
+# shaped (7, T) or (T,)): cross and dot products are then purely elementwise, and
+# their reverse-mode transposes need no pads of sliced components (measured
+# ~1.4x faster for value + gradient than (..., 3, T) arrays; benchmarks/README.md).
+
+
+def _cross(a, b):
+    """Cross product of two 3-tuples of arrays."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a, b):
+    """Dot product of two 3-tuples of arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _add(*vs):
+    """Sum of 3-tuples of arrays."""
+    return tuple(sum(c[1:], c[0]) for c in zip(*vs))
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b))
+
+
+def _scale(k, a):
+    return tuple(k * x for x in a)
+
+
+def _rows(a):
+    """A (3, ...) array as a 3-tuple."""
+    return (a[0], a[1], a[2])
+
+
+def _rot_apply(cols, x):
+    """R x with R given by its three columns (3-tuples) and x a 3-tuple."""
+    return tuple(cols[0][i] * x[0] + cols[1][i] * x[1] + cols[2][i] * x[2] for i in range(3))
+
+
+def _rot_apply_t(cols, x):
+    """R^T x with R given by its three columns."""
+    return (_dot(cols[0], x), _dot(cols[1], x), _dot(cols[2], x))
+
+
+def _body_forces(mass, com_local, inertia_local, cols, pos, w, v, aw, av):
+    """World spatial forces f = I a + v x* I v of a set of bodies at the world origin, and their centres.
+
+    Args (one entry per body along the first axis of every component):
+      mass [kg] (B, 1); com_local [m]: 3-tuple of (B, 1) in each body's frame;
+      inertia_local [kg m^2]: 3x3 nested tuple of (B, 1), about the centre, in
+      the body's frame; cols: the frames' rotations by columns (3 3-tuples of
+      (B, T)); pos [m], (w [rad/s], v [m/s]), (aw [rad/s^2], av [m/s^2]): the
+      frames' origins, spatial velocities and accelerations (3-tuples of (B, T)).
+    Returns: (moment n [N m], force f [N], centre c [m]), 3-tuples of (B, T).
+    With u = v - c x w (the velocity of the point at the centre c), I_o (w, v)
+    = (I_c w + m c x u, m u) (Featherstone 2008 eq. 2.63 moved to the origin),
+    I_c = R I_local R^T; v x* (n, f) = (w x n + v x f, w x f) (eq. 2.32).
+    """
+    com = _add(pos, _rot_apply(cols, com_local))
+
+    def inertia(x):
+        local = _rot_apply_t(cols, x)
+        local = tuple(inertia_local[i][0] * local[0] + inertia_local[i][1] * local[1] + inertia_local[i][2] * local[2]
+                      for i in range(3))
+        return _rot_apply(cols, local)
+
+    u_a, u_v = _sub(av, _cross(com, aw)), _sub(v, _cross(com, w))
+    n_a, f_a = _add(inertia(aw), _scale(mass, _cross(com, u_a))), _scale(mass, u_a)
+    n_v, f_v = _add(inertia(w), _scale(mass, _cross(com, u_v))), _scale(mass, u_v)
+    return _add(n_a, _cross(w, n_v), _cross(v, f_v)), _add(f_a, _cross(w, f_v)), com
+
+
+#: Arm joints (theta5..11, rows) that carry each segment (humerus, forearm, hand):
+#: joint i carries the bodies on frames >= i.
+_ARM_CARRIES = tuple(tuple(float(i <= n) for n in BODY_FRAMES) for i in range(5, 12))
+#: Cumulative sum over the 7 arm joints as a matrix (one small product instead of a scan).
+_CUMSUM_7 = tuple(tuple(float(j <= i) for j in range(7)) for i in range(7))
+
+
+def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, ball=None) -> ArmForces:
+    """Newton-Euler over the 7 arm joints on a given trunk motion, with the ball's path, time last.
+
+    The objective's hot path. One ``lax.scan`` over joints 5..11 walks the
+    frames (rotation by columns, updated elementwise: a rotation about local z
+    with the precomputed cosine and sine, then the fixed D-H twist about x);
+    everything else is vectorised over the joints: the velocities and
+    accelerations are cumulative sums on the serial chain (Featherstone 2008
+    Table 5.1, world coordinates as in :func:`newton_euler_time_last`), then
+    the segment and ball forces, their sums beyond each joint and the
+    projections on the joint twists, for all 12 joints. Checked against
+    :func:`newton_euler_time_last` and the trace form in tests.
+
+    Args:
+      arm: the model; trunk: :func:`trunk_motion` of the same samples.
+      qa_t [rad], qda_t [rad/s], qdda_t [rad/s^2]: theta5..11 (7, T).
+      ball: the held ball or None.
+    Returns: :class:`ArmForces`.
+    """
+    dtype = qa_t.dtype
+    dh = arm.dh.astype(dtype)
+    phi = qa_t + dh[:, 3:4]
+
+    def joint(frame, x):  # frame: columns x, y, z of the rotation and the origin (4, 3, T)
+        c, s, a, ca, sa, d = x
+        fx, fy, fz, fp = frame[0], frame[1], frame[2], frame[3]
+        x1 = c * fx + s * fy
+        y1 = c * fy - s * fx
+        new = jnp.stack([x1, ca * y1 + sa * fz, ca * fz - sa * y1, fp + d * fz + a * x1])
+        return new, new
+
+    start = jnp.concatenate([jnp.moveaxis(trunk.rot, 1, 0), trunk.pos[None]])  # frame 4 by columns
+    xs = (jnp.cos(phi), jnp.sin(phi), dh[:, 0], jnp.cos(dh[:, 1]), jnp.sin(dh[:, 1]), dh[:, 2])
+    _, after = jax.lax.scan(joint, start, xs)  # frames 5..11 (7, 4, 3, T)
+    before = jnp.concatenate([start[None], after[:-1]])  # frames 4..10: joint i turns about z of frame i-1
+    frame = [tuple(_rows(after[:, k].swapaxes(0, 1))) for k in range(4)]  # 3-tuples of (7, T)
+    sw = _rows(before[:, 2].swapaxes(0, 1))  # joint twists: axis and moment at the world origin
+    sv = _cross(_rows(before[:, 3].swapaxes(0, 1)), sw)
+    cum = jnp.asarray(_CUMSUM_7, dtype=dtype)
+
+    def chain_sum(start_vec, increments):  # start + cumulative sums over the joints
+        return tuple(s0 + cum @ inc for s0, inc in zip(_rows(start_vec), increments))
+
+    dw, dv = _scale(qda_t, sw), _scale(qda_t, sv)
+    w, v = chain_sum(trunk.w, dw), chain_sum(trunk.v, dv)
+    aw = chain_sum(trunk.aw, _add(_scale(qdda_t, sw), _cross(w, dw)))
+    av = chain_sum(trunk.av, _add(_scale(qdda_t, sv), _cross(w, dv), _cross(v, dw)))
+
+    # Bodies: humerus, forearm, hand on frames 7, 9, 11 (rows 2, 4, 6), and the ball on 11.
+    rows = [n - 5 for n in BODY_FRAMES]
+    masses, coms, inertias = arm.masses, arm.coms, arm.inertias
+    if ball is not None:
+        a_b = ball_pose(arm, ball.radius)
+        rows = rows + [6]
+        masses = jnp.concatenate([masses, jnp.reshape(ball.mass, (1,))])
+        coms = jnp.concatenate([coms, a_b[None, :3, 3]])
+        inertias = jnp.concatenate([inertias, (a_b[:3, :3] @ ball.inertia @ a_b[:3, :3].T)[None]])
+    masses, coms, inertias = (x.astype(dtype) for x in (masses, coms, inertias))
+    idx = jnp.asarray(rows)
+    pick = lambda vec: tuple(c[idx] for c in vec)  # noqa: E731
+    n_f, f_f, com = _body_forces(
+        masses[:, None], tuple(coms[:, i, None] for i in range(3)),
+        tuple(tuple(inertias[:, i, j, None] for j in range(3)) for i in range(3)),
+        [pick(c) for c in frame[:3]], pick(frame[3]), pick(w), pick(v), pick(aw), pick(av))
+    carries = jnp.asarray(_ARM_CARRIES, dtype=dtype)  # (7, 3)
+    n_sum = tuple(carries @ c[:3] for c in n_f)
+    f_sum = tuple(carries @ c[:3] for c in f_f)
+    tw, tv = _rows(trunk.twist_w.swapaxes(0, 1)), _rows(trunk.twist_v.swapaxes(0, 1))  # (5, T) each
+
+    def project(n, f, n_trunk, f_trunk):  # generalised forces of joints 0..4 and 5..11 (12, T)
+        return jnp.concatenate([_dot(tw, n_trunk) + _dot(tv, f_trunk), _dot(sw, n) + _dot(sv, f)])
+
+    first = lambda vec: tuple(c[0] for c in vec)  # noqa: E731  (joint 5 carries every segment)
+    tau_free = project(n_sum, f_sum, first(n_sum), first(f_sum))
+    if ball is None:
+        zero = jnp.zeros((3, qa_t.shape[1]), dtype)
+        return ArmForces(tau_free, jnp.zeros_like(tau_free), zero, zero)
+    ball_row = lambda vec: tuple(c[3] for c in vec)  # noqa: E731
+    nb, fb, cb = ball_row(n_f), ball_row(f_f), ball_row(com)
+    tau_ball = project(nb, fb, nb, fb)
+    hand = lambda vec: tuple(c[6] for c in vec)  # noqa: E731
+    ball_velocity = _add(hand(v), _cross(hand(w), cb))  # point velocity v + w x c (world-origin twist)
+    return ArmForces(tau_free, tau_ball, jnp.stack(cb), jnp.stack(ball_velocity))
+
+
 def held_and_released(arm: ArmModel, q, qd, qdd, ball, gravity=None):
     """Torques with the ball held and without it, from ONE Newton-Euler pass.
 
     Newton-Euler is linear in the body forces, so tau_held = tau_free + the
     ball's own contribution; the objective needs both series (before and after
-    release) and this halves their cost.
+    release) and this halves their cost. Computed by :func:`trunk_motion` and
+    :func:`arm_newton_euler`.
 
     Args: q [m, rad], qd, qdd: (T, 12); ball: the ball.
     Returns: (tau_free, tau_held), each (T, 12) [N, N m].
     """
-    per_body = _newton_euler_bodies(arm, q.T, qd.T, qdd.T, ball, gravity)
-    free = jnp.sum(per_body[:-1], axis=0)
-    return free.T, (free + per_body[-1]).T
+    trunk = trunk_motion(arm, q.T, qd.T, qdd.T, gravity)
+    out = arm_newton_euler(arm, trunk, q.T[5:], qd.T[5:], qdd.T[5:], ball)
+    return out.tau_free.T, (out.tau_free + out.tau_ball).T
 
 
 _METHODS = {"trace": trace_form_time_last, "rnea": newton_euler_time_last}

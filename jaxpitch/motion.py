@@ -48,7 +48,7 @@ class Motion:
         return derivatives(self.q, self.dt)[1]
 
 
-def derivatives(q, dt):
+def derivatives(q, dt, axis: int = 0):
     """First and second time derivatives of samples on a uniform grid.
 
     Second-order finite differences: central in the interior,
@@ -59,21 +59,31 @@ def derivatives(q, dt):
     differentiable, jit-able and vmap-able.
 
     Args:
-      q: samples (N, ...) with N >= 4, any unit u.
+      q: samples with N >= 4 along ``axis``, any unit u.
       dt: time step [s] (scalar).
+      axis: the time axis (0, time first, by default; -1 for time-last data).
     Returns:
       (qd [u/s], qdd [u/s^2]), each shaped like q.
     """
     q = jnp.asarray(q)
-    inner_d = (q[2:] - q[:-2]) / (2.0 * dt)
-    first_d = (-3.0 * q[0] + 4.0 * q[1] - q[2]) / (2.0 * dt)
-    last_d = (3.0 * q[-1] - 4.0 * q[-2] + q[-3]) / (2.0 * dt)
-    qd = jnp.concatenate([first_d[None], inner_d, last_d[None]], axis=0)
+    ax = axis % q.ndim
+    n = q.shape[ax]
+
+    def sl(start, drop_end=0):  # samples start .. n - drop_end - 1 along the time axis
+        return jax.lax.slice_in_dim(q, start, n - drop_end, axis=ax)
+
+    def at(i):  # sample i (negative: from the end), keeping the axis
+        return sl(i % n, n - i % n - 1)
+
+    inner_d = (sl(2) - sl(0, 2)) / (2.0 * dt)
+    first_d = (-3.0 * at(0) + 4.0 * at(1) - at(2)) / (2.0 * dt)
+    last_d = (3.0 * at(-1) - 4.0 * at(-2) + at(-3)) / (2.0 * dt)
+    qd = jnp.concatenate([first_d, inner_d, last_d], axis=ax)
     h2 = dt * dt
-    inner_dd = (q[2:] - 2.0 * q[1:-1] + q[:-2]) / h2
-    first_dd = (2.0 * q[0] - 5.0 * q[1] + 4.0 * q[2] - q[3]) / h2
-    last_dd = (2.0 * q[-1] - 5.0 * q[-2] + 4.0 * q[-3] - q[-4]) / h2
-    qdd = jnp.concatenate([first_dd[None], inner_dd, last_dd[None]], axis=0)
+    inner_dd = (sl(2) - 2.0 * sl(1, 1) + sl(0, 2)) / h2
+    first_dd = (2.0 * at(0) - 5.0 * at(1) + 4.0 * at(2) - at(3)) / h2
+    last_dd = (2.0 * at(-1) - 5.0 * at(-2) + 4.0 * at(-3) - at(-4)) / h2
+    qdd = jnp.concatenate([first_dd, inner_dd, last_dd], axis=ax)
     return qd, qdd
 
 

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
-from jaxpitch.dynamics import held_and_released
+from jaxpitch.dynamics import TrunkMotion, arm_newton_euler, trunk_motion
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.release import ball_path, release_from_path
 
@@ -117,6 +117,11 @@ class ObjectiveArgs:
 
     arm, ball: the model; t: grid [s] (N,); q0: initial motion [m, rad] (N, 12);
     basis: (N, K) B-splines or None; weights: W0..W4 (5,); settings: static.
+    Precomputed from the initial motion by :func:`make_args` (y never moves
+    them): trunk: the motion of frame 4 (:class:`jaxpitch.dynamics.TrunkMotion`);
+    arm0: theta5..11 and their first two derivatives, time last (3, 7, N)
+    [rad, rad/s, rad/s^2]; basis_t: the B-splines and their derivatives by the
+    same finite differences, (3, K, N) [1, 1/s, 1/s^2], or None.
     """
 
     arm: object
@@ -125,6 +130,9 @@ class ObjectiveArgs:
     q0: jax.Array
     basis: jax.Array
     weights: jax.Array
+    trunk: TrunkMotion
+    arm0: jax.Array
+    basis_t: jax.Array
     settings: ObjectiveSettings = dataclasses.field(metadata=dict(static=True))
 
 
@@ -149,19 +157,37 @@ def motion_from_y(y, args: ObjectiveArgs) -> Motion:
     return Motion(t=args.t, q=args.q0.at[:, ARM].add(disp))
 
 
+def arm_motion(y, args: ObjectiveArgs):
+    """theta5..11 of the motion y describes and their derivatives, time last (3, 7, N).
+
+    Rows: angle [rad], velocity [rad/s], acceleration [rad/s^2], by the scheme
+    of :func:`jaxpitch.motion.derivatives` (for the B-splines through the
+    precomputed derivatives of the basis, which is the same linear map).
+    """
+    s = args.settings
+    if s.parameterization == "bspline":
+        coef = jnp.reshape(y, (s.n_basis, 7))
+        return args.arm0 + jnp.einsum("kj,dkn->djn", coef, args.basis_t)
+    k = s.n_fixed_end
+    inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, 7))
+    qa = args.arm0[0] + jnp.pad(inner.T, ((0, 0), (k, k)))
+    qda, qdda = derivatives(qa, args.t[1] - args.t[0], axis=-1)
+    return jnp.stack([qa, qda, qdda])
+
+
 class Terms(NamedTuple):
     """The five unweighted terms of eq. (4) and what they were computed from."""
 
     values: jax.Array  # (5,): J0 [N^2 m^2 s], J1 [N^2 m^2 / s], J2 [(m/s)^2], J3 [rad^2 s], J4 [N^2 m^2 s]
-    tau: jax.Array  # (N, 12) torques, held before and at release, free after
+    tau: jax.Array  # (N, 12) torques, held before and at release, free after (the release sample: its held share)
     release_index: jax.Array
     release_speed: jax.Array  # [m/s]
     peak_torque: jax.Array  # (7,) max |tau_i| for theta5..11 [N m]
 
 
 def _trapezoid(f, dt):
-    """Trapezoidal integral over the first axis of samples f (N, ...) with step dt."""
-    return dt * (jnp.sum(f, axis=0) - 0.5 * (f[0] + f[-1]))
+    """Trapezoidal integral over the last axis of samples f (..., N) with step dt."""
+    return dt * (jnp.sum(f, axis=-1) - 0.5 * (f[..., 0] + f[..., -1]))
 
 
 def continuous_release(arm, motion: Motion, ball):
@@ -183,12 +209,17 @@ def continuous_release(arm, motion: Motion, ball):
     Returns: (index (), held fraction of that sample (), release speed [m/s] ()).
     """
     pos, vel = ball_path(arm, motion, ball)
-    rel = release_from_path(motion.t, pos, vel)
-    n = vel.shape[0]
+    return _continuous_release_path(motion.t, pos.T, vel.T)
+
+
+def _continuous_release_path(t, pos_t, vel_t):
+    """:func:`continuous_release` from a ball path, time last: pos [m], vel [m/s] (3, N)."""
+    rel = release_from_path(t, pos_t.T, vel_t.T)
+    n = vel_t.shape[1]
     i = rel.index
     lo, hi = jnp.maximum(i - 1, 0), jnp.minimum(i + 1, n - 1)
-    horiz = jnp.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2 + 1e-30)
-    speed = jnp.sqrt(jnp.sum(vel**2, axis=1) + 1e-30)
+    horiz = jnp.sqrt(vel_t[0] ** 2 + vel_t[1] ** 2 + 1e-30)
+    speed = jnp.sqrt(jnp.sum(vel_t**2, axis=0) + 1e-30)
     sm, s0, sp = horiz[lo], horiz[i], horiz[hi]
     curv = sm - 2.0 * s0 + sp
     safe = jnp.where(curv < -1e-12, curv, -1.0)
@@ -201,28 +232,42 @@ def continuous_release(arm, motion: Motion, ball):
 
 def terms(arm, ball, motion: Motion) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
-    dt = motion.dt
-    qd, qdd = derivatives(motion.q, dt)
-    idx, frac, v_rel = continuous_release(arm, motion, ball)
-    free, held = held_and_released(arm, motion.q, qd, qdd, ball)
-    n = jnp.arange(motion.q.shape[0])
-    w = jnp.where(n < idx, 1.0, jnp.where(n == idx, frac, 0.0))[:, None]  # share of the held ball
-    tau = w * held + (1.0 - w) * free
-    rate = w * derivatives(held, dt)[0] + (1.0 - w) * derivatives(free, dt)[0]
-    t_arm, r_arm = tau[:, ARM], rate[:, ARM]
+    qd, qdd = derivatives(motion.q, motion.dt)
+    trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
+    qa = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]])
+    return terms_of_arm(arm, ball, trunk, motion.t, qa)
 
-    j0 = _trapezoid(jnp.sum(t_arm**2, axis=1), dt)
-    j1 = _trapezoid(jnp.sum(r_arm**2, axis=1), dt)
+
+def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa) -> Terms:
+    """The five terms of eq. (4) from the trunk motion and the arm joints (unweighted).
+
+    Args: arm; ball; trunk: :func:`jaxpitch.dynamics.trunk_motion`; t: grid [s]
+    (N,); qa: theta5..11, their velocities and accelerations, time last (3, 7, N)
+    (:func:`arm_motion`). The objective's hot path: one Newton-Euler pass over
+    the arm gives both torque series and the ball's path.
+    """
+    dt = t[1] - t[0]
+    out = arm_newton_euler(arm, trunk, qa[0], qa[1], qa[2], ball)
+    idx, frac, v_rel = _continuous_release_path(t, out.ball_position, out.ball_velocity)
+    n = jnp.arange(t.shape[0])
+    w = jnp.where(n < idx, 1.0, jnp.where(n == idx, frac, 0.0))  # share of the held ball (N,)
+    t_arm = out.tau_free[ARM] + w * out.tau_ball[ARM]
+    r_arm = derivatives(out.tau_free[ARM], dt, axis=-1)[0] + w * derivatives(out.tau_ball[ARM], dt, axis=-1)[0]
+
+    j0 = _trapezoid(jnp.sum(t_arm**2, axis=0), dt)
+    j1 = _trapezoid(jnp.sum(r_arm**2, axis=0), dt)
     j2 = jnp.maximum(presets.RELEASE_SPEED_THRESHOLD - v_rel, 0.0) ** 2
     lo, hi = np.deg2rad(np.asarray(presets.JOINT_RANGES_DEG)).T
-    th = motion.q[:, ARM]
-    j3 = _trapezoid(jnp.sum(jnp.maximum(th - hi, 0.0) ** 2 + jnp.maximum(lo - th, 0.0) ** 2, axis=1), dt)
-    thr = jnp.asarray(TORQUE_THRESHOLDS)
-    over = jnp.where(jnp.isfinite(thr), jnp.maximum(jnp.abs(t_arm) - jnp.where(jnp.isfinite(thr), thr, 0.0), 0.0), 0.0)
-    j4 = _trapezoid(jnp.sum(over**2, axis=1), dt)
+    th = qa[0]
+    j3 = _trapezoid(jnp.sum(jnp.maximum(th - hi[:, None], 0.0) ** 2 + jnp.maximum(lo[:, None] - th, 0.0) ** 2, axis=0), dt)
+    thr = np.asarray(TORQUE_THRESHOLDS)
+    limited = np.isfinite(thr)
+    over = jnp.maximum(jnp.abs(t_arm[limited]) - thr[limited][:, None], 0.0)
+    j4 = _trapezoid(jnp.sum(over**2, axis=0), dt)
+    tau = (out.tau_free + w * out.tau_ball).T
     return Terms(
         values=jnp.stack([j0, j1, j2, j3, j4]), tau=tau, release_index=idx, release_speed=v_rel,
-        peak_torque=jnp.max(jnp.abs(t_arm), axis=0),
+        peak_torque=jnp.max(jnp.abs(t_arm), axis=1),
     )
 
 
@@ -268,8 +313,7 @@ def objective(y, args: ObjectiveArgs):
       y: parameters (see :func:`n_params`), float64.
       args: :class:`ObjectiveArgs`.
     """
-    m = motion_from_y(y, args)
-    tr = terms(args.arm, args.ball, m)
+    tr = terms_of_arm(args.arm, args.ball, args.trunk, args.t, arm_motion(y, args))
     weighted = args.weights * tr.values
     aux = Aux(terms=tr.values, weighted=weighted, release_index=tr.release_index,
               release_speed=tr.release_speed, peak_torque=tr.peak_torque)
@@ -277,11 +321,24 @@ def objective(y, args: ObjectiveArgs):
 
 
 def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = ObjectiveSettings(), weights=None) -> ObjectiveArgs:
-    """ObjectiveArgs for an initial motion; weights by :func:`normalise_weights` if None."""
-    basis = jnp.asarray(bspline_basis(np.asarray(motion.t), settings.n_basis)) if settings.parameterization == "bspline" else None
+    """ObjectiveArgs for an initial motion; weights by :func:`normalise_weights` if None.
+
+    Also computes what y never moves: the trunk's motion (theta0..4) and the
+    initial arm joints with their derivatives, and the B-splines' derivatives.
+    """
+    dt = motion.t[1] - motion.t[0]
+    qd, qdd = derivatives(motion.q, dt)
+    trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
+    arm0 = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]])
+    basis = basis_t = None
+    if settings.parameterization == "bspline":
+        basis = jnp.asarray(bspline_basis(np.asarray(motion.t), settings.n_basis), dtype=motion.q.dtype)
+        bd, bdd = derivatives(basis, dt)
+        basis_t = jnp.stack([basis.T, bd.T, bdd.T])
     args = ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis,
-                         weights=jnp.ones(N_TERMS), settings=settings)
+                         weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
+                         basis_t=basis_t, settings=settings)
     if weights is None:
-        vals = terms(arm, ball, motion).values
+        vals = terms_of_arm(arm, ball, trunk, motion.t, arm0).values
         weights = normalise_weights(vals, motion.t[-1] - motion.t[0], settings)
     return dataclasses.replace(args, weights=jnp.asarray(weights))

@@ -211,3 +211,54 @@ def test_held_and_released_split_equals_two_calls():
     free, held = held_and_released(arm, q, qd, qdd, ball)
     np.testing.assert_allclose(free, inverse_dynamics(arm, q, qd, qdd, None), rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(held, inverse_dynamics(arm, q, qd, qdd, ball), rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize("ball_name", [None, "baseball", "american_football"])
+def test_arm_pass_equals_both_full_algorithms(ball_name):
+    """The objective's arm pass (trunk motion precomputed) vs the 12-joint trace form and Newton-Euler."""
+    from jaxpitch.dynamics import arm_newton_euler, trunk_motion
+    from jaxpitch.kinematics import point_kinematics
+
+    arm = default_arm()
+    ball = None if ball_name is None else BALLS[ball_name]
+    q, qd, qdd = random_states(12, n=7)
+    out = arm_newton_euler(arm, trunk_motion(arm, q.T, qd.T, qdd.T), q.T[5:], qd.T[5:], qdd.T[5:], ball)
+    free = inverse_dynamics(arm, q, qd, qdd, None, method="rnea")
+    held = inverse_dynamics(arm, q, qd, qdd, ball, method="trace")
+    scale = np.max(np.abs(held))
+    assert np.max(np.abs(out.tau_free.T - free)) <= ALGO_RTOL * scale
+    assert np.max(np.abs((out.tau_free + out.tau_ball).T - held)) <= ALGO_RTOL * scale
+    if ball is None:
+        assert not np.any(out.tau_ball)
+    else:
+        pk = point_kinematics(arm, q, qd, qdd, ball)
+        np.testing.assert_allclose(out.ball_position.T, pk.position["ball_centre"], atol=1e-12)
+        vel = pk.velocity["ball_centre"]
+        assert np.max(np.abs(out.ball_velocity.T - vel)) <= ALGO_RTOL * np.max(np.abs(vel))
+
+
+def test_arm_pass_gravity_and_gradient():
+    """Gravity enters through the trunk motion; reverse-mode gradient vs central finite differences."""
+    from jaxpitch.dynamics import arm_newton_euler, trunk_motion
+
+    arm, ball = default_arm(), BALLS["softball"]
+    q, qd, qdd = random_states(13, n=5)
+    g = jnp.asarray([0.3, -0.2, -9.0])
+    out = arm_newton_euler(arm, trunk_motion(arm, q.T, qd.T, qdd.T, gravity=g), q.T[5:], qd.T[5:], qdd.T[5:], ball)
+    ref = inverse_dynamics(arm, q, qd, qdd, ball, method="rnea", gravity=g)
+    assert np.max(np.abs((out.tau_free + out.tau_ball).T - ref)) <= ALGO_RTOL * np.max(np.abs(ref))
+
+    trunk = trunk_motion(arm, q.T, qd.T, qdd.T)
+
+    def loss(x):
+        o = arm_newton_euler(arm, trunk, x[0], x[1], x[2], ball)
+        return jnp.sum(o.tau_free[5:] ** 2) + jnp.sum((o.tau_free + o.tau_ball) ** 2) + jnp.sum(o.ball_velocity**2)
+
+    x0 = jnp.stack([q.T[5:], qd.T[5:], qdd.T[5:]])
+    grad = jax.grad(loss)(x0)
+    rng = np.random.default_rng(14)
+    for _ in range(4):
+        d = jnp.asarray(rng.normal(size=x0.shape))
+        h = 1e-6
+        fd = (loss(x0 + h * d) - loss(x0 - h * d)) / (2 * h)
+        assert abs(fd - jnp.sum(grad * d)) <= GRAD_RTOL * abs(fd)
