@@ -119,9 +119,11 @@ class ObjectiveArgs:
     basis: (N, K) B-splines or None; weights: W0..W4 (5,); settings: static.
     Precomputed from the initial motion by :func:`make_args` (y never moves
     them): trunk: the motion of frame 4 (:class:`jaxpitch.dynamics.TrunkMotion`);
-    arm0: theta5..11 and their first two derivatives, time last (3, 7, N)
+    arm0: theta5..11 and their first two derivatives, time last (7, 3, N)
     [rad, rad/s, rad/s^2]; basis_t: the B-splines and their derivatives by the
-    same finite differences, (3, K, N) [1, 1/s, 1/s^2], or None.
+    same finite differences, (K, 3 N) [1, 1/s, 1/s^2] (derivative order
+    major, time minor: the layout in which y's map and its transpose need no
+    copies), or None.
     """
 
     arm: object
@@ -158,21 +160,21 @@ def motion_from_y(y, args: ObjectiveArgs) -> Motion:
 
 
 def arm_motion(y, args: ObjectiveArgs):
-    """theta5..11 of the motion y describes and their derivatives, time last (3, 7, N).
+    """theta5..11 of the motion y describes and their derivatives, time last (7, 3, N).
 
-    Rows: angle [rad], velocity [rad/s], acceleration [rad/s^2], by the scheme
+    Axis 1: angle [rad], velocity [rad/s], acceleration [rad/s^2], by the scheme
     of :func:`jaxpitch.motion.derivatives` (for the B-splines through the
     precomputed derivatives of the basis, which is the same linear map).
     """
     s = args.settings
     if s.parameterization == "bspline":
         coef = jnp.reshape(y, (s.n_basis, 7))
-        return args.arm0 + jnp.einsum("kj,dkn->djn", coef, args.basis_t)
+        return args.arm0 + jnp.reshape(coef.T @ args.basis_t, args.arm0.shape)
     k = s.n_fixed_end
     inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, 7))
-    qa = args.arm0[0] + jnp.pad(inner.T, ((0, 0), (k, k)))
+    qa = args.arm0[:, 0] + jnp.pad(inner.T, ((0, 0), (k, k)))
     qda, qdda = derivatives(qa, args.t[1] - args.t[0], axis=-1)
-    return jnp.stack([qa, qda, qdda])
+    return jnp.stack([qa, qda, qdda], axis=1)
 
 
 class Terms(NamedTuple):
@@ -234,7 +236,7 @@ def terms(arm, ball, motion: Motion) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
     qd, qdd = derivatives(motion.q, motion.dt)
     trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
-    qa = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]])
+    qa = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
     return terms_of_arm(arm, ball, trunk, motion.t, qa)
 
 
@@ -242,12 +244,12 @@ def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa) -> Terms:
     """The five terms of eq. (4) from the trunk motion and the arm joints (unweighted).
 
     Args: arm; ball; trunk: :func:`jaxpitch.dynamics.trunk_motion`; t: grid [s]
-    (N,); qa: theta5..11, their velocities and accelerations, time last (3, 7, N)
+    (N,); qa: theta5..11, their velocities and accelerations, time last (7, 3, N)
     (:func:`arm_motion`). The objective's hot path: one Newton-Euler pass over
     the arm gives both torque series and the ball's path.
     """
     dt = t[1] - t[0]
-    out = arm_newton_euler(arm, trunk, qa[0], qa[1], qa[2], ball)
+    out = arm_newton_euler(arm, trunk, qa[:, 0], qa[:, 1], qa[:, 2], ball)
     idx, frac, v_rel = _continuous_release_path(t, out.ball_position, out.ball_velocity)
     n = jnp.arange(t.shape[0])
     w = jnp.where(n < idx, 1.0, jnp.where(n == idx, frac, 0.0))  # share of the held ball (N,)
@@ -258,7 +260,7 @@ def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa) -> Terms:
     j1 = _trapezoid(jnp.sum(r_arm**2, axis=0), dt)
     j2 = jnp.maximum(presets.RELEASE_SPEED_THRESHOLD - v_rel, 0.0) ** 2
     lo, hi = np.deg2rad(np.asarray(presets.JOINT_RANGES_DEG)).T
-    th = qa[0]
+    th = qa[:, 0]
     j3 = _trapezoid(jnp.sum(jnp.maximum(th - hi[:, None], 0.0) ** 2 + jnp.maximum(lo[:, None] - th, 0.0) ** 2, axis=0), dt)
     thr = np.asarray(TORQUE_THRESHOLDS)
     limited = np.isfinite(thr)
@@ -329,12 +331,12 @@ def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = Objective
     dt = motion.t[1] - motion.t[0]
     qd, qdd = derivatives(motion.q, dt)
     trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
-    arm0 = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]])
+    arm0 = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
     basis = basis_t = None
     if settings.parameterization == "bspline":
         basis = jnp.asarray(bspline_basis(np.asarray(motion.t), settings.n_basis), dtype=motion.q.dtype)
         bd, bdd = derivatives(basis, dt)
-        basis_t = jnp.stack([basis.T, bd.T, bdd.T])
+        basis_t = jnp.concatenate([basis.T, bd.T, bdd.T], axis=1)
     args = ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis,
                          weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
                          basis_t=basis_t, settings=settings)

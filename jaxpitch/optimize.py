@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jaxpitch import bfgs
 from jaxpitch.motion import Motion
 from jaxpitch.objective import (
-    Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, terms,
+    Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, terms_of_arm,
 )
 
 
@@ -107,14 +107,18 @@ def outer_step(arm, t, q, ball, config: OptimizeConfig = OptimizeConfig()) -> Ou
     """
     s = config.objective
     start = Motion(t=t, q=q)
-    w = normalise_weights(terms(arm, ball, start).values, t[-1] - t[0], s)
-    args = make_args(arm, ball, start, s, weights=w)
-    n_y = n_params(args)
-    y0 = jnp.zeros(n_y, q.dtype)
-    e0, _ = objective(y0, args)
+    args = make_args(arm, ball, start, s, weights=jnp.ones(N_TERMS, q.dtype))
+    # The terms at y = 0 give both the renewed weights and E(0) = sum W_k J_k:
+    # no separate objective evaluation (each one is another copy of the
+    # dynamics for XLA to compile).
+    vals = terms_of_arm(arm, ball, args.trunk, t, args.arm0).values
+    w = normalise_weights(vals, t[-1] - t[0], s)
+    args = dataclasses.replace(args, weights=w)
+    e0 = jnp.sum(w * vals)
+    y0 = jnp.zeros(n_params(args), q.dtype)
     res = bfgs.minimize(_scaled, y0, (args, e0), config.inner, has_aux=True, progress_every=config.progress_every)
     new_q = motion_from_y(res.y, args).q
-    value, aux = objective(res.y, args)
+    value, aux = res.value * e0, res.aux  # the best iterate's E (unscaled) and terms, as BFGS kept them
     return OuterStep(q=new_q, value=value, aux=aux, weights=w, status=res.status, iterations=res.iterations,
                      evaluations=res.evaluations, history=res.history * e0, change=jnp.max(jnp.abs(new_q - q)))
 
