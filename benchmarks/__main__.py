@@ -7,7 +7,8 @@ median, min and max over repeats, with the first call's trace + compile time
 reported apart as ``compile_s``):
 
 1. dynamics:  inverse dynamics over a 301-step trajectory, value and
-   value + gradient, trace form and Newton-Euler (bench_dynamics.run).
+   value + gradient, trace form, Newton-Euler and the objective's arm pass
+   (bench_dynamics.run).
 2. objective: the objective's value + gradient for 1 ball and for 8 balls
    vmapped; the per-ball cost ratio.
 3. optimizer: our BFGS to convergence and per iteration for 1 and 8 balls; the
@@ -254,7 +255,9 @@ def section_dynamics(ctx: Context) -> dict:
         f["steps"] = c.dyn_steps
     return {"title": f"Inverse dynamics over a ({c.dyn_steps}, 12) trajectory, held baseball", "figures": figs,
             "derived": {"rnea_vs_trace_value_and_grad": figs["rnea_value_and_grad"]["median_s"]
-                        / figs["trace_value_and_grad"]["median_s"]}}
+                        / figs["trace_value_and_grad"]["median_s"],
+                        "arm_vs_rnea_value_and_grad": figs["arm_value_and_grad"]["median_s"]
+                        / figs["rnea_value_and_grad"]["median_s"]}}
 
 
 def section_objective(ctx: Context) -> dict:
@@ -347,6 +350,10 @@ def goals(sections: dict, cfg: Config) -> list[dict]:
         d = f["values_rel_diff_vs_ours"]
         note = (f"SciPy final E vs ours, relative: {min(d.values()):+.2e} to {max(d.values()):+.2e} "
                 f"(negative: SciPy lower)")
+    sw_run = _fig(sections, "optimizer", "sweep_run_excluding_compile")
+    if sp is not None and sw_run:
+        note = (note + "; " if note else "") + (f"against our run time without compile (SciPy's time has no "
+                                                f"compile either): {sp / sw_run:.2f} x")
     add(f"full {cfg.n_balls}-ball sweep >= 5 x faster than SciPy BFGS doing the same sweep: t_scipy / t_ours",
         None if (sw is None or sp is None) else sp / sw, 5.0, ">=", "x", note)
     fit = sections.get("scaling", {}).get("derived", {}).get("steps_fit")

@@ -2,8 +2,9 @@
 
     python -m benchmarks.bench_dynamics [--steps 301] [--repeats 50]
 
-Both algorithms (trace-form Lagrange, recursive Newton-Euler), float64, a held
-baseball. Prints median (min-max) over repeats after warm-up, with compile time
+The 12-joint algorithms (trace-form Lagrange, recursive Newton-Euler) and the
+objective's arm pass (Newton-Euler over the 7 arm joints on a precomputed trunk
+motion, with the ball's path), float64, a held baseball. Prints median (min-max) over repeats after warm-up, with compile time
 apart, and the machine. Speed is reported here, never asserted in tests.
 """
 
@@ -21,12 +22,18 @@ import numpy as np  # noqa: E402
 
 from benchmarks.timing import fmt_ms, machine, measure  # noqa: E402
 from jaxpitch.balls import BALLS  # noqa: E402
-from jaxpitch.dynamics import inverse_dynamics  # noqa: E402
+from jaxpitch.dynamics import arm_newton_euler, inverse_dynamics, trunk_motion  # noqa: E402
 from jaxpitch.model import default_arm  # noqa: E402
 
 
 def run(steps: int = 301, repeats: int = 50) -> dict:
-    """Benchmark both algorithms; returns {name: measure() stats}."""
+    """Benchmark the three algorithms; returns {name: measure() stats}.
+
+    trace / rnea: the 12-joint algorithms (``inverse_dynamics``); arm: the
+    objective's hot path, ``arm_newton_euler`` over joints 5..11 with the trunk
+    motion precomputed (as ``objective.make_args`` does), which also returns the
+    ball's path; its loss adds the ball's velocity so that part is timed too.
+    """
     arm, ball = default_arm(), BALLS["baseball"]
     rng = np.random.default_rng(0)
     q, qd, qdd = (jnp.asarray(rng.normal(size=(steps, 12)) * s) for s in (1.0, 5.0, 50.0))
@@ -43,6 +50,19 @@ def run(steps: int = 301, repeats: int = 50) -> dict:
         out[f"{method}_value_and_grad"] = measure(vg, q, qd, qdd, repeats=repeats)
         hlo = vg.lower(q, qd, qdd).compile().as_text()
         out[f"{method}_value_and_grad"]["hlo_lines"] = len(hlo.splitlines())
+
+    trunk = trunk_motion(arm, q.T, qd.T, qdd.T)
+    qa, qda, qdda = q.T[5:], qd.T[5:], qdd.T[5:]
+    arm_value = jax.jit(lambda a, b, c: arm_newton_euler(arm, trunk, a, b, c, ball))
+
+    def arm_loss(a, b, c):
+        o = arm_newton_euler(arm, trunk, a, b, c, ball)
+        return jnp.sum((o.tau_free[5:] + o.tau_ball[5:]) ** 2) + jnp.sum(o.ball_velocity**2)
+
+    arm_vg = jax.jit(jax.value_and_grad(arm_loss, argnums=(0, 1, 2)))
+    out["arm_value"] = measure(arm_value, qa, qda, qdda, repeats=repeats)
+    out["arm_value_and_grad"] = measure(arm_vg, qa, qda, qdda, repeats=repeats)
+    out["arm_value_and_grad"]["hlo_lines"] = len(arm_vg.lower(qa, qda, qdda).compile().as_text().splitlines())
     return out
 
 

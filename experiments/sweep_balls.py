@@ -59,6 +59,9 @@ def parse_args(argv=None):
     p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
     p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+    p.add_argument("--batch", type=int, default=1, metavar="B",
+                   help="balls vmapped together (default 1: one after another, fastest on a CPU; "
+                        "the number of balls on an accelerator)")
     return p.parse_args(argv)
 
 
@@ -144,6 +147,8 @@ def _run(args) -> int:
     arm = default_arm()
     motion, arm, source = initial_motion(args, arm)
     mode = dict(QUICK if args.quick else FULL)
+    if args.batch < 1:
+        raise ValueError(f"--batch: expected a positive integer, got {args.batch}")
     for k in ("max_outer", "max_iter", "n_basis"):
         v = getattr(args, k)
         if v is not None:
@@ -160,8 +165,8 @@ def _run(args) -> int:
     print(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
     print(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations, "
           f"<= {mode['max_outer']} outer iterations; output {out}")
-    print("  compiling the batched optimiser (once per settings)...", flush=True)
-    res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume,
+    print("  compiling the optimiser (once per settings)...", flush=True)
+    res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
                     progress=lambda s: print("  " + s, flush=True))
     names = res["names"]
     t_opt = time.perf_counter() - t_start

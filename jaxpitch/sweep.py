@@ -1,10 +1,18 @@
-"""The ball sweep: one vmapped batch of optimisations, resumable outer iteration by outer iteration.
+"""The ball sweep: one compiled program per outer iteration for all balls, resumable.
 
-The outer loop of Figure 3 runs here in Python, one jitted, vmapped
+The outer loop of Figure 3 runs here in Python, one jitted
 :func:`jaxpitch.optimize.outer_step` per outer iteration over all balls at once,
 so that progress can be shown and a checkpoint written after each one: an
 interrupted sweep resumes from its last finished outer iteration. Inside each
 step everything (inner BFGS, line search, dynamics) is one compiled program.
+
+Inside that program the balls go through ``lax.map`` in groups of ``batch``
+that are vmapped together. On a CPU ``batch=1`` (one ball after another) is
+the fastest: vmapped ``while_loop``s run in lockstep, every member computing
+until the slowest BFGS iteration and line search of its group is done
+(measured on 2 cores: 8 vmapped balls cost 18x one ball per BFGS iteration,
+benchmarks/README.md). On an accelerator, where a batch costs little more than
+one ball, ``batch=len(balls)`` vmaps them all.
 File I/O only through :mod:`jaxpitch.files`; never imported by the core.
 """
 
@@ -38,7 +46,7 @@ def fingerprint(names, motion: Motion, config: OptimizeConfig, balls) -> str:
 
 
 def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = OptimizeConfig(), *,
-              out_dir=None, resume: bool = False, progress=print) -> dict:
+              out_dir=None, resume: bool = False, progress=print, batch: int = 1) -> dict:
     """Optimise ``motion`` for every ball of ``balls`` together; returns numpy arrays per ball.
 
     Args:
@@ -48,6 +56,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         outer iteration), or None for no checkpoint.
       resume: continue from ``out_dir/checkpoint.npz`` if it matches these inputs.
       progress: callable taking one line of text per outer iteration, or None.
+      batch: balls vmapped together (>= 1); groups run one after another
+        (``lax.map``). Results do not depend on it beyond rounding.
     Returns:
       dict with ``names`` and, leading axis = ball: ``q`` (B, N, 12), ``value``,
       ``terms``, ``weighted``, ``weights``, ``release_index``, ``release_speed``,
@@ -55,6 +65,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
       ``iterations``, ``evaluations``, ``history`` (B, max_outer, max_iter + 1),
       ``weight_history`` (B, max_outer, 5), ``change`` (B, max_outer).
     """
+    if not (isinstance(batch, int) and batch >= 1):
+        raise ValueError(f"batch: expected an integer >= 1 (balls vmapped together), got {batch!r}")
     names = list(balls)
     stacked = stack_balls([balls[n] for n in names])
     n_b, n_outer, n_hist = len(names), config.max_outer, config.inner.max_iter + 1
@@ -81,7 +93,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
             change=np.full((n_b, n_outer), nan),
         )
     t = motion.t
-    step = jax.jit(jax.vmap(lambda q, b: outer_step(arm, t, q, b, config)))
+    one = lambda qb: outer_step(arm, t, qb[0], qb[1], config)  # noqa: E731
+    step = jax.jit(lambda qs, bs: jax.lax.map(one, (qs, bs), batch_size=batch if batch > 1 else None))
     while int(st["k"]) < n_outer and not st["converged"].all():
         k = int(st["k"])
         res = jax.device_get(step(jnp.asarray(st["q"]), stacked))

@@ -22,7 +22,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 EXPECTED = {
-    "dynamics": {"trace_value", "trace_value_and_grad", "rnea_value", "rnea_value_and_grad"},
+    "dynamics": {"trace_value", "trace_value_and_grad", "rnea_value", "rnea_value_and_grad", "arm_value",
+                 "arm_value_and_grad"},
     "objective": {"value_and_grad_1_ball", "value_and_grad_2_balls_vmapped"},
     "optimizer": {"bfgs_1_ball_to_convergence", "bfgs_iteration_1_ball", "bfgs_2_balls_vmapped_to_convergence",
                   "bfgs_iteration_2_balls_vmapped", "sweep_total_including_compile", "sweep_compile",

@@ -14,6 +14,7 @@ from jaxpitch import presets
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED_TOL = 1.5  # [m/s] quick-run release speeds within 1.5 m/s of the 35 m/s threshold (issue 5)
 PNG = b"\x89PNG\r\n\x1a\n"
+BATCH_RTOL = 1e-7  # same iterates whether the balls are vmapped or not (rounding only)
 
 
 def run(*args, cwd=ROOT, timeout=600):
@@ -92,6 +93,7 @@ def test_custom_ball_and_subset(tmp_path):
     (["--ball", "oops"], "NAME:MASS_KG:RADIUS_M"),
     (["--initial-motion", "/nonexistent/pitch.csv"], "not found"),
     (["--max-iter", "0"], "--max-iter"),
+    (["--batch", "0"], "--batch"),
 ])
 def test_bad_arguments_fail_in_one_line(args, needle, tmp_path):
     p = run(*args, "--out", str(tmp_path))
@@ -106,3 +108,26 @@ def test_malformed_motion_file_fails_in_one_line(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.csv" in lines[0] and "Traceback" not in p.stderr
 
+
+
+def test_batch_size_does_not_change_the_result():
+    """Balls one after another (lax.map, the CPU default) and vmapped together give the same sweep."""
+    from jaxpitch import bfgs
+    from jaxpitch.balls import BALLS
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import default_motion
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import OptimizeConfig
+    from jaxpitch.sweep import run_sweep
+
+    cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=6),
+                         inner=bfgs.BFGSSettings(max_iter=4, gtol=0.0, gtol_rel=1e-5), max_outer=1)
+    balls = {n: BALLS[n] for n in ("golf", "basketball")}
+    arm, m = default_arm(), default_motion()
+    seq = run_sweep(arm, m, balls, cfg, progress=None, batch=1)
+    vec = run_sweep(arm, m, balls, cfg, progress=None, batch=2)
+    np.testing.assert_allclose(seq["q"], vec["q"], rtol=BATCH_RTOL, atol=BATCH_RTOL)
+    np.testing.assert_array_equal(seq["iterations"], vec["iterations"])
+    assert not np.allclose(seq["q"][0], seq["q"][1])  # the two balls really differ
+    with pytest.raises(ValueError, match="batch"):
+        run_sweep(arm, m, balls, cfg, progress=None, batch=0)
