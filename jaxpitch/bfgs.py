@@ -56,7 +56,10 @@ import jax.numpy as jnp
 from jax import lax
 from jax.flatten_util import ravel_pytree
 
-from jaxpitch.linesearch import strong_wolfe_search, value_and_grad_with_aux
+from jaxpitch.linesearch import (
+    search_finished, search_result, search_start, search_trial, search_update, strong_wolfe_search,
+    value_and_grad_with_aux,
+)
 
 __all__ = [
     "RUNNING",
@@ -218,12 +221,22 @@ def init(fn: Callable, y0: jax.Array, args: Any, settings: BFGSSettings, *, has_
         gradient is not finite, CONVERGED when ``y0`` already meets gtol,
         MAX_ITERATIONS when ``max_iter == 0``, else RUNNING.
     """
+    y0 = _as_float(y0)
+    (f0, aux0), g0 = value_and_grad_with_aux(fn, has_aux)(y0, args)
+    return _initial_state(y0, f0, aux0, g0, settings)
+
+
+def _as_float(y0):
     y0 = jnp.asarray(y0)
     if not jnp.issubdtype(y0.dtype, jnp.floating):
         y0 = y0.astype(jnp.result_type(float))
+    return y0
+
+
+def _initial_state(y0, f0, aux0, g0, settings: BFGSSettings) -> BFGSState:
+    """:func:`init` given f, aux and the gradient at y0 (one evaluation counted)."""
     dtype = y0.dtype
     n = y0.shape[0]
-    (f0, aux0), g0 = value_and_grad_with_aux(fn, has_aux)(y0, args)
     f0 = jnp.asarray(f0, dtype)
     gnorm = _inf_norm(g0)
     gtol = jnp.maximum(jnp.asarray(settings.gtol, dtype), settings.gtol_rel * gnorm)
@@ -283,53 +296,30 @@ def _bfgs_update(H, s, yv, h_scaled, curvature_eps):
     return jnp.where(ok, H_new, H), h_scaled | ok, ok
 
 
-def step(fn: Callable, state: BFGSState, args: Any, settings: BFGSSettings, *, has_aux: bool = False) -> BFGSState:
-    """One BFGS iteration (N&W Algorithm 6.1); a no-op for a terminated state.
+def _direction(state: BFGSState):
+    """Direction and first trial step of the next iteration: (state with H, p (n,), alpha0 ()).
 
-    Args:
-        fn: ``fn(y, args) -> scalar`` (or ``(scalar, aux)`` with ``has_aux``).
-        state: :class:`BFGSState` with y of shape (n,).
-        args: extra argument of fn.
-        settings: :class:`BFGSSettings`.
-        has_aux: whether fn returns ``(value, aux)``.
-
-    Returns:
-        The next :class:`BFGSState`. When ``terminate(state, settings)`` is
-        True the input state is returned unchanged (per member, with
-        ``jnp.where``), so a batch under vmap stops changing member by member.
+    p = -H grad (N&W eq. 6.18); if rounding destroyed positive definiteness
+    (p not a descent direction) H is reset to I. alpha0 = 1 (N&W sec. 3.5),
+    or a unit-length step while H is still the unscaled identity.
     """
-    active = ~terminate(state, settings)
     dtype = state.y.dtype
-    g = state.grad
-    H = state.inv_hessian
+    g, H = state.grad, state.inv_hessian
     p = -(H @ g)  # N&W eq. 6.18
     dphi0 = jnp.vdot(g, p)
     descent = jnp.isfinite(dphi0) & (dphi0 < 0) & jnp.all(jnp.isfinite(p))
-    # Safeguard: if rounding destroyed positive definiteness, restart from H = I.
     H = jnp.where(descent, H, jnp.eye(H.shape[0], dtype=dtype))
     h_scaled = state.h_scaled & descent
     p = jnp.where(descent, p, -g)
-
     gnorm2 = jnp.linalg.norm(g)
     first_alpha = jnp.minimum(1.0, 1.0 / jnp.where(gnorm2 > 0, gnorm2, 1.0))
     alpha0 = jnp.where(h_scaled, 1.0, first_alpha).astype(dtype)
+    return state._replace(inv_hessian=H, h_scaled=h_scaled), p, alpha0
 
-    vg = value_and_grad_with_aux(fn, has_aux)
-    ls = strong_wolfe_search(
-        vg,
-        state.y,
-        p,
-        args,
-        state.value,
-        g,
-        state.aux,
-        alpha0,
-        c1=settings.c1,
-        c2=settings.c2,
-        max_iter=settings.ls_max_iter,
-        max_step=settings.max_step,
-        active=active,
-    )
+
+def _finish(state: BFGSState, p, ls, settings: BFGSSettings) -> BFGSState:
+    """The state after a finished line search ``ls`` along p: the step, the H update (eq. 6.17), the status."""
+    g, H, h_scaled = state.grad, state.inv_hessian, state.h_scaled
     s = ls.alpha * p
     y_new = state.y + s
     moved = (ls.alpha > 0) & jnp.all(jnp.isfinite(y_new))
@@ -358,7 +348,7 @@ def step(fn: Callable, state: BFGSState, args: Any, settings: BFGSSettings, *, h
     # A converged point reached by a failed search still counts as converged.
     status = jnp.where(converged, CONVERGED, status).astype(jnp.int32)
 
-    new = BFGSState(
+    return BFGSState(
         y=y_new,
         value=f_new,
         grad=g_new,
@@ -373,7 +363,84 @@ def step(fn: Callable, state: BFGSState, args: Any, settings: BFGSSettings, *, h
         alphas=jnp.where(moved, state.alphas.at[k].set(ls.alpha), state.alphas),
         slopes=jnp.where(moved, state.slopes.at[k].set(jnp.stack([ls.slope0, ls.slope])), state.slopes),
     )
+
+
+def step(fn: Callable, state: BFGSState, args: Any, settings: BFGSSettings, *, has_aux: bool = False) -> BFGSState:
+    """One BFGS iteration (N&W Algorithm 6.1) with its whole line search; a no-op for a terminated state.
+
+    Args:
+        fn: ``fn(y, args) -> scalar`` (or ``(scalar, aux)`` with ``has_aux``).
+        state: :class:`BFGSState` with y of shape (n,).
+        args: extra argument of fn.
+        settings: :class:`BFGSSettings`.
+        has_aux: whether fn returns ``(value, aux)``.
+
+    Returns:
+        The next :class:`BFGSState`. When ``terminate(state, settings)`` is
+        True the input state is returned unchanged (per member, with
+        ``jnp.where``), so a batch under vmap stops changing member by member.
+        :func:`minimize` takes the same iterations one evaluation at a time.
+    """
+    active = ~terminate(state, settings)
+    start, p, alpha0 = _direction(state)
+    ls = strong_wolfe_search(
+        value_and_grad_with_aux(fn, has_aux), start.y, p, args, start.value, start.grad, start.aux, alpha0,
+        c1=settings.c1, c2=settings.c2, max_iter=settings.ls_max_iter, max_step=settings.max_step, active=active,
+    )
+    new = _finish(start, p, ls, settings)
     return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, state)
+
+
+class _Flat(NamedTuple):
+    """State of :func:`minimize`'s loop: BFGS plus the line search in progress.
+
+    started: whether f(y0) has been evaluated; bfgs: the BFGS state (its H
+    already reset by :func:`_direction` for the current search); search,
+    consts: the current line search (:mod:`jaxpitch.linesearch`).
+    """
+
+    started: jax.Array
+    bfgs: BFGSState
+    search: Any
+    consts: Any
+
+
+def _start_search(state: BFGSState, settings: BFGSSettings):
+    """Begin the next iteration's line search (no evaluation); finish it at once if it cannot start."""
+    active = ~terminate(state, settings)
+    state, p, alpha0 = _direction(state)
+    search, consts = search_start(p, state.value, state.grad, state.aux, alpha0, max_step=settings.max_step,
+                                  active=active)
+    # A search that cannot start (p not a descent direction, non-finite values)
+    # ends the iteration with no evaluation, as in :func:`step`.
+    stuck = active & search.done
+    failed = _finish(state, p, search_result(search, consts), settings)
+    state = jax.tree_util.tree_map(lambda a, b: jnp.where(stuck, a, b), failed, state)
+    return state, search, consts
+
+
+def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int) -> _Flat:
+    """One evaluation: f(y0) first, then one line-search trial; an iteration ends when its search does."""
+    trial = search_trial(fs.search)
+    point = jnp.where(fs.started, fs.bfgs.y + trial * fs.consts.p, fs.bfgs.y)
+    (f, aux), g = vg(point, args)
+    first = _initial_state(fs.bfgs.y, f, aux, g, settings)
+    search = search_update(fs.search, fs.consts, trial, f, aux, g, c1=settings.c1, c2=settings.c2)
+    ended = search_finished(search, settings.ls_max_iter)
+    after = _finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings)
+    pick = lambda c, a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(c, u, v), a, b)  # noqa: E731
+    state = pick(fs.started, pick(ended, after, fs.bfgs), first)
+    new_search = (~fs.started) | ended
+    if progress_every > 0:
+        jax.debug.callback(_print_progress, state.iterations, state.value, _inf_norm(state.grad), progress_every,
+                           new_search & ~terminate(state, settings))
+    nxt_state, nxt_search, nxt_consts = _start_search(state, settings)
+    return _Flat(
+        started=jnp.ones((), bool),
+        bfgs=pick(new_search, nxt_state, state),
+        search=pick(new_search, nxt_search, search),
+        consts=pick(new_search, nxt_consts, fs.consts),
+    )
 
 
 def terminate(state: BFGSState, settings: BFGSSettings) -> jax.Array:
@@ -405,6 +472,13 @@ def minimize(
 ) -> BFGSResult:
     """Minimise ``fn(y, args)`` with BFGS (N&W Alg. 6.1) in one ``lax.while_loop``.
 
+    Each step of the loop makes exactly one evaluation of value and gradient
+    (f(y0) first, then one line-search trial; the BFGS update runs in the step
+    whose trial ends a search). The iterates are those of :func:`init` plus
+    repeated :func:`step` (tested), but the objective appears once in the
+    compiled program, and under vmap no member waits for another member's line
+    search: the loop runs as many steps as the member with most evaluations.
+
     Jit-able and vmap-able; ``fn``, ``settings``, ``has_aux`` and
     ``progress_every`` are static.
 
@@ -424,25 +498,25 @@ def minimize(
         :class:`BFGSResult` with the best finite iterate and its status.
     """
     y0_flat, unravel = ravel_pytree(y0)
-    if not jnp.issubdtype(y0_flat.dtype, jnp.floating):
-        y0_flat = y0_flat.astype(jnp.result_type(float))
+    y0_flat = _as_float(y0_flat)
 
     def flat_fn(y, a):
         return fn(unravel(y), a)
 
-    state = init(flat_fn, y0_flat, args, settings, has_aux=has_aux)
+    vg = value_and_grad_with_aux(flat_fn, has_aux)
+    # The loop's state before any evaluation: shapes from one abstract evaluation.
+    (f_s, aux_s), g_s = jax.eval_shape(vg, y0_flat, args)
+    zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
+    blank = _initial_state(y0_flat, zeros(f_s), jax.tree_util.tree_map(zeros, aux_s), zeros(g_s), settings)
+    search, consts = search_start(jnp.zeros_like(y0_flat), blank.value, blank.grad, blank.aux, 1.0,
+                                  max_step=settings.max_step, active=False)
+    fs = _Flat(started=jnp.zeros((), bool), bfgs=blank, search=search, consts=consts)
 
-    def cond(s):
-        return ~terminate(s, settings)
+    def cond(s: _Flat):
+        return (~s.started) | (~terminate(s.bfgs, settings))
 
-    def body(s):
-        if progress_every > 0:
-            jax.debug.callback(
-                _print_progress, s.iterations, s.value, _inf_norm(s.grad), progress_every, ~terminate(s, settings)
-            )
-        return step(flat_fn, s, args, settings, has_aux=has_aux)
-
-    state = lax.while_loop(cond, body, state)
+    fs = lax.while_loop(cond, lambda s: _flat_step(vg, s, args, settings, progress_every), fs)
+    state = fs.bfgs
     status = jnp.where(state.status == RUNNING, MAX_ITERATIONS, state.status).astype(jnp.int32)
     return BFGSResult(
         y=unravel(state.y),

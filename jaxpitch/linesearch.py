@@ -50,7 +50,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["LineSearchResult", "line_search", "strong_wolfe_search", "value_and_grad_with_aux"]
+__all__ = ["LineSearchResult", "SearchConsts", "line_search", "search_finished", "search_result", "search_start",
+           "search_trial", "search_update", "strong_wolfe_search", "value_and_grad_with_aux"]
 
 #: Fraction of the bracket width kept free at each end for the secant step.
 _INNER = 0.1
@@ -141,6 +142,189 @@ def _safe_div(num, den):
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
 
 
+class SearchConsts(NamedTuple):
+    """What stays fixed during one line search: the direction and phi at alpha = 0.
+
+    p: (n,) direction; f0: () phi(0); dphi0: () phi'(0) = grad(y) . p;
+    max_step: () alpha_max.
+    """
+
+    p: jax.Array
+    f0: jax.Array
+    dphi0: jax.Array
+    max_step: jax.Array
+
+
+def search_start(
+    p: jax.Array,
+    value0: jax.Array,
+    grad0: jax.Array,
+    aux0: Any,
+    alpha0: jax.Array | float = 1.0,
+    *,
+    max_step: float = 1e10,
+    active: jax.Array | bool = True,
+) -> tuple[_State, SearchConsts]:
+    """The state of a strong Wolfe search before its first trial (no evaluation).
+
+    ``done`` is already True when the search cannot start: ``active`` is False,
+    phi(0) or phi'(0) is not finite, or p is not a descent direction.
+    Args as :func:`strong_wolfe_search`.
+    """
+    dtype = grad0.dtype
+    f0 = jnp.asarray(value0, dtype)
+    dphi0 = jnp.vdot(grad0, p)
+    ok0 = (
+        jnp.asarray(active)
+        & jnp.isfinite(f0)
+        & jnp.all(jnp.isfinite(grad0))
+        & jnp.all(jnp.isfinite(p))
+        & jnp.isfinite(dphi0)
+        & (dphi0 < 0)
+    )
+    max_step = jnp.asarray(max_step, dtype)
+    alpha_init = jnp.asarray(alpha0, dtype)
+    alpha_init = jnp.where(jnp.isfinite(alpha_init) & (alpha_init > 0), alpha_init, 1.0)
+    alpha_init = jnp.minimum(alpha_init, max_step)
+    zero = jnp.zeros((), dtype)
+    false = jnp.zeros((), bool)
+    state = _State(
+        i=jnp.zeros((), jnp.int32), zoom=false, done=~ok0, success=false, nonfinite=false, force_bisect=false,
+        alpha=alpha_init, a_prev=zero, f_prev=f0, d_prev=dphi0, a_lo=zero, f_lo=f0, d_lo=dphi0,
+        a_hi=zero, f_hi=f0, d_hi=dphi0, a_best=zero, f_best=f0, g_best=grad0, aux_best=aux0, d_best=dphi0,
+    )
+    return state, SearchConsts(p=p, f0=f0, dphi0=dphi0, max_step=max_step)
+
+
+def search_trial(s: _State) -> jax.Array:
+    """The next trial step: the bracketing step, or the safeguarded secant step in the zoom phase."""
+    a, b = jnp.minimum(s.a_lo, s.a_hi), jnp.maximum(s.a_lo, s.a_hi)
+    width = b - a
+    # Secant step on phi' between the bracket ends (see module docstring).
+    secant = s.a_lo - s.d_lo * _safe_div(s.a_hi - s.a_lo, s.d_hi - s.d_lo)
+    inner = jnp.isfinite(secant) & (secant >= a + _INNER * width) & (secant <= b - _INNER * width)
+    use_secant = inner & (~s.force_bisect)
+    zoom_trial = jnp.where(use_secant, secant, 0.5 * (s.a_lo + s.a_hi))
+    return jnp.where(s.zoom, zoom_trial, s.alpha)
+
+
+def search_update(s: _State, c: SearchConsts, trial, f, aux, g, *, c1: float = 1e-4, c2: float = 0.9) -> _State:
+    """The search state after evaluating phi at ``trial``: value f, gradient g (n,), aux.
+
+    One step of N&W Algorithms 3.5 (bracketing) and 3.6 (zoom), see the module docstring.
+    """
+    dtype = c.f0.dtype
+    f0, dphi0, max_step = c.f0, c.dphi0, c.max_step
+    curv_tol = -c2 * dphi0  # c2 |phi'(0)|
+    eps = jnp.finfo(dtype).eps
+    a, b = jnp.minimum(s.a_lo, s.a_hi), jnp.maximum(s.a_lo, s.a_hi)
+    width = b - a
+    secant = s.a_lo - s.d_lo * _safe_div(s.a_hi - s.a_lo, s.d_hi - s.d_lo)
+    inner = jnp.isfinite(secant) & (secant >= a + _INNER * width) & (secant <= b - _INNER * width)
+    use_secant = inner & (~s.force_bisect)
+
+    f = jnp.asarray(f, dtype)
+    d = jnp.vdot(g, c.p)
+    finite = jnp.isfinite(f) & jnp.all(jnp.isfinite(g)) & jnp.isfinite(d)
+    f = jnp.where(finite, f, jnp.inf)
+    d = jnp.where(finite, d, jnp.nan)
+
+    armijo_fail = (~finite) | (f > f0 + c1 * trial * dphi0)  # violates N&W 3.7a
+    curv_ok = finite & (jnp.abs(d) <= curv_tol)  # N&W 3.7b
+
+    # ---- bracketing phase, N&W Algorithm 3.5 -----------------------------
+    b_zoom1 = armijo_fail | ((s.i > 0) & (f >= s.f_prev))  # zoom(alpha_{i-1}, alpha_i)
+    b_accept = (~b_zoom1) & curv_ok
+    b_zoom2 = (~b_zoom1) & (~curv_ok) & (d >= 0)  # zoom(alpha_i, alpha_{i-1})
+    b_extend = ~(b_zoom1 | b_accept | b_zoom2)
+    b_fail = b_extend & (trial >= max_step)  # reached alpha_max without a bracket
+
+    # ---- zoom phase, N&W Algorithm 3.6 -----------------------------------
+    z_hi = armijo_fail | (f >= s.f_lo)  # alpha_hi <- alpha_j
+    z_accept = (~z_hi) & curv_ok
+    z_swap = (~z_hi) & (~curv_ok) & (d * (s.a_hi - s.a_lo) >= 0)  # alpha_hi <- alpha_lo
+    # otherwise (and also after a swap): alpha_lo <- alpha_j
+
+    zoom = s.zoom
+    accept = jnp.where(zoom, z_accept, b_accept)
+
+    # New bracket.
+    # bracketing -> zoom(prev, trial) | zoom(trial, prev); zoom -> update.
+    lo_from_trial = jnp.where(zoom, (~z_hi) & (~z_accept), b_zoom2)
+    lo_from_prev = (~zoom) & b_zoom1
+    a_lo = jnp.where(lo_from_trial, trial, jnp.where(lo_from_prev, s.a_prev, s.a_lo))
+    f_lo = jnp.where(lo_from_trial, f, jnp.where(lo_from_prev, s.f_prev, s.f_lo))
+    d_lo = jnp.where(lo_from_trial, d, jnp.where(lo_from_prev, s.d_prev, s.d_lo))
+
+    hi_from_trial = jnp.where(zoom, z_hi, b_zoom1)
+    hi_from_prev = (~zoom) & b_zoom2
+    hi_from_lo = zoom & z_swap
+    a_hi = jnp.where(
+        hi_from_trial, trial, jnp.where(hi_from_prev, s.a_prev, jnp.where(hi_from_lo, s.a_lo, s.a_hi))
+    )
+    f_hi = jnp.where(
+        hi_from_trial, f, jnp.where(hi_from_prev, s.f_prev, jnp.where(hi_from_lo, s.f_lo, s.f_hi))
+    )
+    d_hi = jnp.where(
+        hi_from_trial, d, jnp.where(hi_from_prev, s.d_prev, jnp.where(hi_from_lo, s.d_lo, s.d_hi))
+    )
+
+    new_zoom = zoom | b_zoom1 | b_zoom2
+    new_width = jnp.abs(a_hi - a_lo)
+    # Bisect next when a secant step failed to halve the bracket.
+    force_bisect = zoom & use_secant & (new_width > 0.5 * width)
+    # Bracket collapsed to rounding level: no acceptable point representable.
+    collapsed = new_zoom & (~accept) & (new_width <= 10.0 * eps * jnp.maximum(jnp.abs(a_hi), jnp.abs(a_lo)))
+    fail = jnp.where(zoom, collapsed, b_fail | collapsed)
+
+    # Best step so far: the accepted one, else the lowest finite step with
+    # sufficient decrease.
+    improves = (~armijo_fail) & (f < s.f_best)
+    take = accept | (improves & (~s.success))
+    a_best = jnp.where(take, trial, s.a_best)
+    f_best = jnp.where(take, f, s.f_best)
+    g_best = jnp.where(take, g, s.g_best)
+    d_best = jnp.where(take, d, s.d_best)
+    aux_best = jax.tree_util.tree_map(lambda u, v: jnp.where(take, u, v), aux, s.aux_best)
+
+    return _State(
+        i=s.i + 1,
+        zoom=new_zoom,
+        done=accept | fail,
+        success=accept,
+        nonfinite=s.nonfinite | (~finite),
+        force_bisect=force_bisect,
+        alpha=jnp.where(b_extend, jnp.minimum(_EXPAND * trial, max_step), s.alpha),
+        a_prev=jnp.where(b_extend, trial, s.a_prev),
+        f_prev=jnp.where(b_extend, f, s.f_prev),
+        d_prev=jnp.where(b_extend, d, s.d_prev),
+        a_lo=a_lo,
+        f_lo=f_lo,
+        d_lo=d_lo,
+        a_hi=a_hi,
+        f_hi=f_hi,
+        d_hi=d_hi,
+        a_best=a_best,
+        f_best=f_best,
+        g_best=g_best,
+        aux_best=aux_best,
+        d_best=d_best,
+    )
+
+
+def search_finished(s: _State, max_iter: int) -> jax.Array:
+    """Whether the search has stopped: accepted, failed, or ``max_iter`` trials made."""
+    return s.done | (s.i >= max_iter)
+
+
+def search_result(s: _State, c: SearchConsts) -> LineSearchResult:
+    """The :class:`LineSearchResult` of a finished search."""
+    return LineSearchResult(
+        alpha=s.a_best, value=s.f_best, grad=s.g_best, aux=s.aux_best, n_evals=s.i, success=s.success,
+        nonfinite=s.nonfinite, slope0=c.dphi0, slope=s.d_best,
+    )
+
+
 def strong_wolfe_search(
     value_and_grad: Callable,
     y: jax.Array,
@@ -158,6 +342,10 @@ def strong_wolfe_search(
     active: jax.Array | bool = True,
 ) -> LineSearchResult:
     """Strong Wolfe line search (N&W Alg. 3.5 + 3.6, secant zoom) given the values at alpha=0.
+
+    One ``lax.while_loop`` over :func:`search_trial`, one evaluation and
+    :func:`search_update` (the pieces a solver can also drive one evaluation
+    at a time, as :func:`jaxpitch.bfgs.minimize` does).
 
     Args:
         value_and_grad: ``vg(y, args) -> ((value (), aux), grad (n,))``, see
@@ -183,166 +371,15 @@ def strong_wolfe_search(
     Returns:
         :class:`LineSearchResult`.
     """
-    dtype = y.dtype
-    f0 = jnp.asarray(value0, dtype)
-    dphi0 = jnp.vdot(grad0, p)
-    ok0 = (
-        jnp.asarray(active)
-        & jnp.isfinite(f0)
-        & jnp.all(jnp.isfinite(grad0))
-        & jnp.all(jnp.isfinite(p))
-        & jnp.isfinite(dphi0)
-        & (dphi0 < 0)
-    )
-    max_step = jnp.asarray(max_step, dtype)
-    alpha_init = jnp.asarray(alpha0, dtype)
-    alpha_init = jnp.where(jnp.isfinite(alpha_init) & (alpha_init > 0), alpha_init, 1.0)
-    alpha_init = jnp.minimum(alpha_init, max_step)
-    zero = jnp.zeros((), dtype)
-    false = jnp.zeros((), bool)
-    # Tolerances used against phi'(0) (<0): -c2 * phi'(0) = c2 |phi'(0)|.
-    curv_tol = -c2 * dphi0
-    eps = jnp.finfo(dtype).eps
-
-    state = _State(
-        i=jnp.zeros((), jnp.int32),
-        zoom=false,
-        done=~ok0,
-        success=false,
-        nonfinite=false,
-        force_bisect=false,
-        alpha=alpha_init,
-        a_prev=zero,
-        f_prev=f0,
-        d_prev=dphi0,
-        a_lo=zero,
-        f_lo=f0,
-        d_lo=dphi0,
-        a_hi=zero,
-        f_hi=f0,
-        d_hi=dphi0,
-        a_best=zero,
-        f_best=f0,
-        g_best=grad0,
-        aux_best=aux0,
-        d_best=dphi0,
-    )
-
-    def cond(s: _State):
-        return (~s.done) & (s.i < max_iter)
+    state, consts = search_start(p, value0, grad0, aux0, alpha0, max_step=max_step, active=active)
 
     def body(s: _State) -> _State:
-        # ---- trial step --------------------------------------------------
-        a, b = jnp.minimum(s.a_lo, s.a_hi), jnp.maximum(s.a_lo, s.a_hi)
-        width = b - a
-        # Secant step on phi' between the bracket ends (see module docstring).
-        secant = s.a_lo - s.d_lo * _safe_div(s.a_hi - s.a_lo, s.d_hi - s.d_lo)
-        inner = jnp.isfinite(secant) & (secant >= a + _INNER * width) & (secant <= b - _INNER * width)
-        use_secant = inner & (~s.force_bisect)
-        zoom_trial = jnp.where(use_secant, secant, 0.5 * (s.a_lo + s.a_hi))
-        trial = jnp.where(s.zoom, zoom_trial, s.alpha)
-
+        trial = search_trial(s)
         (f, aux), g = value_and_grad(y + trial * p, args)
-        f = jnp.asarray(f, dtype)
-        d = jnp.vdot(g, p)
-        finite = jnp.isfinite(f) & jnp.all(jnp.isfinite(g)) & jnp.isfinite(d)
-        f = jnp.where(finite, f, jnp.inf)
-        d = jnp.where(finite, d, jnp.nan)
+        return search_update(s, consts, trial, f, aux, g, c1=c1, c2=c2)
 
-        armijo_fail = (~finite) | (f > f0 + c1 * trial * dphi0)  # violates N&W 3.7a
-        curv_ok = finite & (jnp.abs(d) <= curv_tol)  # N&W 3.7b
-
-        # ---- bracketing phase, N&W Algorithm 3.5 -------------------------
-        b_zoom1 = armijo_fail | ((s.i > 0) & (f >= s.f_prev))  # zoom(alpha_{i-1}, alpha_i)
-        b_accept = (~b_zoom1) & curv_ok
-        b_zoom2 = (~b_zoom1) & (~curv_ok) & (d >= 0)  # zoom(alpha_i, alpha_{i-1})
-        b_extend = ~(b_zoom1 | b_accept | b_zoom2)
-        b_fail = b_extend & (trial >= max_step)  # reached alpha_max without a bracket
-
-        # ---- zoom phase, N&W Algorithm 3.6 -------------------------------
-        z_hi = armijo_fail | (f >= s.f_lo)  # alpha_hi <- alpha_j
-        z_accept = (~z_hi) & curv_ok
-        z_swap = (~z_hi) & (~curv_ok) & (d * (s.a_hi - s.a_lo) >= 0)  # alpha_hi <- alpha_lo
-        # otherwise (and also after a swap): alpha_lo <- alpha_j
-
-        zoom = s.zoom
-        accept = jnp.where(zoom, z_accept, b_accept)
-
-        # New bracket.
-        # bracketing -> zoom(prev, trial) | zoom(trial, prev); zoom -> update.
-        lo_from_trial = jnp.where(zoom, (~z_hi) & (~z_accept), b_zoom2)
-        lo_from_prev = (~zoom) & b_zoom1
-        a_lo = jnp.where(lo_from_trial, trial, jnp.where(lo_from_prev, s.a_prev, s.a_lo))
-        f_lo = jnp.where(lo_from_trial, f, jnp.where(lo_from_prev, s.f_prev, s.f_lo))
-        d_lo = jnp.where(lo_from_trial, d, jnp.where(lo_from_prev, s.d_prev, s.d_lo))
-
-        hi_from_trial = jnp.where(zoom, z_hi, b_zoom1)
-        hi_from_prev = (~zoom) & b_zoom2
-        hi_from_lo = zoom & z_swap
-        a_hi = jnp.where(
-            hi_from_trial, trial, jnp.where(hi_from_prev, s.a_prev, jnp.where(hi_from_lo, s.a_lo, s.a_hi))
-        )
-        f_hi = jnp.where(
-            hi_from_trial, f, jnp.where(hi_from_prev, s.f_prev, jnp.where(hi_from_lo, s.f_lo, s.f_hi))
-        )
-        d_hi = jnp.where(
-            hi_from_trial, d, jnp.where(hi_from_prev, s.d_prev, jnp.where(hi_from_lo, s.d_lo, s.d_hi))
-        )
-
-        new_zoom = zoom | b_zoom1 | b_zoom2
-        new_width = jnp.abs(a_hi - a_lo)
-        # Bisect next when a secant step failed to halve the bracket.
-        force_bisect = zoom & use_secant & (new_width > 0.5 * width)
-        # Bracket collapsed to rounding level: no acceptable point representable.
-        collapsed = new_zoom & (~accept) & (new_width <= 10.0 * eps * jnp.maximum(jnp.abs(a_hi), jnp.abs(a_lo)))
-        fail = jnp.where(zoom, collapsed, b_fail | collapsed)
-
-        # Best step so far: the accepted one, else the lowest finite step with
-        # sufficient decrease.
-        improves = (~armijo_fail) & (f < s.f_best)
-        take = accept | (improves & (~s.success))
-        a_best = jnp.where(take, trial, s.a_best)
-        f_best = jnp.where(take, f, s.f_best)
-        g_best = jnp.where(take, g, s.g_best)
-        d_best = jnp.where(take, d, s.d_best)
-        aux_best = jax.tree_util.tree_map(lambda u, v: jnp.where(take, u, v), aux, s.aux_best)
-
-        return _State(
-            i=s.i + 1,
-            zoom=new_zoom,
-            done=accept | fail,
-            success=accept,
-            nonfinite=s.nonfinite | (~finite),
-            force_bisect=force_bisect,
-            alpha=jnp.where(b_extend, jnp.minimum(_EXPAND * trial, max_step), s.alpha),
-            a_prev=jnp.where(b_extend, trial, s.a_prev),
-            f_prev=jnp.where(b_extend, f, s.f_prev),
-            d_prev=jnp.where(b_extend, d, s.d_prev),
-            a_lo=a_lo,
-            f_lo=f_lo,
-            d_lo=d_lo,
-            a_hi=a_hi,
-            f_hi=f_hi,
-            d_hi=d_hi,
-            a_best=a_best,
-            f_best=f_best,
-            g_best=g_best,
-            aux_best=aux_best,
-            d_best=d_best,
-        )
-
-    s = lax.while_loop(cond, body, state)
-    return LineSearchResult(
-        alpha=s.a_best,
-        value=s.f_best,
-        grad=s.g_best,
-        aux=s.aux_best,
-        n_evals=s.i,
-        success=s.success,
-        nonfinite=s.nonfinite,
-        slope0=dphi0,
-        slope=s.d_best,
-    )
+    s = lax.while_loop(lambda s: ~search_finished(s, max_iter), body, state)
+    return search_result(s, consts)
 
 
 def line_search(

@@ -301,3 +301,40 @@ def test_ftol_stops_early():
     k = int(res.iterations)
     f_k, f_prev = float(res.history[k]), float(res.history[k - 1])
     assert f_prev - f_k <= settings.ftol * max(abs(f_prev), abs(f_k), 1.0)
+
+
+# ------------------------------------------------ one evaluation per loop step
+def _reference(fn, y0, args, settings):
+    """BFGS as init + a while loop of whole iterations (step), the textbook layout."""
+    state = bfgs.init(fn, y0, args, settings)
+    return jax.lax.while_loop(lambda s: ~bfgs.terminate(s, settings), lambda s: bfgs.step(fn, s, args, settings), state)
+
+
+def nan_wall(y, args):
+    """Rosenbrock with a NaN wall at y[0] > 0.5 (line searches meet non-finite values)."""
+    return rosen(y, args) + 0.0 * jnp.log(0.5 - y[0])
+
+
+@pytest.mark.parametrize("name", ["rosen2", "rosen20", "beale", "quadratic", "nan_wall", "unbounded", "max_iter"])
+def test_minimize_takes_the_iterations_of_init_and_step(name):
+    """minimize (one evaluation per loop step) = init + whole iterations, evaluation for evaluation."""
+    settings = SETTINGS
+    if name == "nan_wall":
+        fn, y0, args = nan_wall, np.array([-1.2, 1.0]), None
+    elif name == "unbounded":
+        fn, y0, args = (lambda y, a: -jnp.sum(y)), np.zeros(3), None
+    elif name == "max_iter":
+        fn, y0, args = rosen, np.array([-1.2, 1.0]), None
+        settings = BFGSSettings(gtol=GTOL, max_iter=7)
+    else:
+        fn, y0, args, _ = PROBLEMS[name]
+    y0 = jnp.asarray(y0)
+    ours = jax.jit(lambda y: minimize(fn, y, args, settings))(y0)
+    ref = jax.jit(lambda y: _reference(fn, y, args, settings))(y0)
+    assert int(ours.iterations) == int(ref.iterations) and int(ours.evaluations) == int(ref.evaluations)
+    status_ref = int(ref.status) if int(ref.status) != bfgs.RUNNING else MAX_ITERATIONS
+    assert int(ours.status) == status_ref
+    # The same arithmetic compiled in another loop layout: rounding differs as
+    # between batched and unbatched kernels, so the vmap tolerances apply.
+    np.testing.assert_allclose(np.asarray(ours.y), np.asarray(ref.y), rtol=VMAP_RTOL, atol=VMAP_RTOL)
+    np.testing.assert_allclose(np.asarray(ours.history), np.asarray(ref.history), rtol=0, atol=VMAP_HIST_ATOL)
