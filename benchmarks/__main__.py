@@ -127,7 +127,7 @@ class Config:
     sweep_repeats: int = 3
     scaling_steps: tuple = (151, 301, 601, 1201)
     scaling_batches: tuple = (1, 8, 32, 64)
-    scaling_repeats: int = 20
+    scaling_repeats: int = 50
     peer_repeats: int = 20
     opt_repeats: int = 3
     scipy_sweep: bool = True

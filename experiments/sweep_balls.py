@@ -3,11 +3,14 @@
     python -m experiments.sweep_balls [--quick] [--out results/sweep_balls]
 
 Optimises the initial motion (default: jaxpitch's embedded fastball; or an
-imported capture) for every ball together in one jitted, vmapped batch, then
+imported capture) for every ball in one compiled program, then
 writes into the output folder (each file atomically): table3.csv/.md,
 summary.json, motions.npz, the figures (graphs 1-15, Figure 4), an animation and
 report.md. Progress is printed per outer iteration; ``--resume`` continues an
-interrupted run from its last finished outer iteration.
+interrupted run from its last finished outer iteration. Compiled programs are
+kept in a persistent cache (``--compile-cache``, default
+``$JAXPITCH_CACHE_DIR`` or ``~/.cache/jaxpitch/xla``), so a rerun with the same
+settings skips most of the compilation.
 """
 
 from __future__ import annotations
@@ -59,6 +62,10 @@ def parse_args(argv=None):
     p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
     p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+    p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
+                       "JAXPITCH_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxpitch", "xla")),
+                   help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
+    p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
     p.add_argument("--batch", type=int, default=1, metavar="B",
                    help="balls vmapped together (default 1: one after another, fastest on a CPU; "
                         "the number of balls on an accelerator)")
@@ -143,6 +150,11 @@ def _run(args) -> int:
     from jaxpitch.sweep import run_sweep
 
     t_start = time.perf_counter()
+    if not args.no_compile_cache:
+        # JAX's persistent compilation cache: programs that took > 1 s to compile are
+        # stored on disk and reused by later runs with the same settings.
+        os.makedirs(args.compile_cache, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", args.compile_cache)
     balls = build_balls(args)
     arm = default_arm()
     motion, arm, source = initial_motion(args, arm)

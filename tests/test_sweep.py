@@ -17,9 +17,14 @@ PNG = b"\x89PNG\r\n\x1a\n"
 BATCH_RTOL = 1e-7  # same iterates whether the balls are vmapped or not (rounding only)
 
 
+#: The CLI's persistent compilation cache for these tests (kept out of ~/.cache).
+CACHE = os.path.join(ROOT, ".pytest_cache", "jaxpitch-xla")
+
+
 def run(*args, cwd=ROOT, timeout=600):
+    env = {**os.environ, "JAXPITCH_CACHE_DIR": CACHE}
     return subprocess.run([sys.executable, "-m", "experiments.sweep_balls", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -28,6 +33,10 @@ def quick_run(tmp_path_factory):
     p = run("--quick", "--out", str(out))
     assert p.returncode == 0, p.stderr
     return out, p
+
+
+def test_compiled_programs_are_cached(quick_run):
+    assert os.path.isdir(CACHE) and os.listdir(CACHE)  # the optimiser's program was stored for reruns
 
 
 def test_quick_run_writes_every_output(quick_run):
