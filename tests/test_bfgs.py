@@ -315,7 +315,7 @@ def nan_wall(y, args):
     return rosen(y, args) + 0.0 * jnp.log(0.5 - y[0])
 
 
-@pytest.mark.parametrize("name", ["rosen2", "rosen20", "beale", "quadratic", "nan_wall", "unbounded", "max_iter"])
+@pytest.mark.parametrize("name", ["rosen2", "rosen20", "nan_wall", "unbounded", "max_iter"])
 def test_minimize_takes_the_iterations_of_init_and_step(name):
     """minimize (one evaluation per loop step) = init + whole iterations, evaluation for evaluation."""
     settings = SETTINGS

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from jaxpitch import bfgs, presets
-from jaxpitch.balls import BALLS, stack_balls
+from jaxpitch.balls import BALLS
 from jaxpitch.model import default_arm
 from jaxpitch.motion import Motion, default_motion
 from jaxpitch.objective import terms
@@ -54,16 +54,3 @@ def test_result_reports_everything(baseball_result):
     np.testing.assert_allclose(float(r.value), fresh, rtol=FRESH_RTOL)
     start = float(np.sum(r.weight_history[0] * terms(arm, BALLS["baseball"], m).values))
     np.testing.assert_allclose(float(r.history[0, 0]), start, rtol=FRESH_RTOL)
-
-
-def test_vmap_over_balls_equals_separate_runs():
-    arm, m = default_arm(), default_motion()
-    cfg = OptimizeConfig(inner=bfgs.BFGSSettings(max_iter=8, gtol=0.0, gtol_rel=1e-5), max_outer=1)
-    names = ["golf", "basketball"]
-    f = jax.jit(lambda b: optimize(arm, m, b, cfg))
-    batched = jax.jit(jax.vmap(lambda b: optimize(arm, m, b, cfg)))(stack_balls([BALLS[n] for n in names]))
-    for k, n in enumerate(names):
-        one = f(BALLS[n])
-        np.testing.assert_allclose(batched.q[k], one.q, rtol=1e-7, atol=1e-9)
-        assert int(batched.iterations[k]) == int(one.iterations)
-

@@ -120,7 +120,11 @@ def test_malformed_motion_file_fails_in_one_line(tmp_path):
 
 
 def test_batch_size_does_not_change_the_result():
-    """Balls one after another (lax.map, the CPU default) and vmapped together give the same sweep."""
+    """Balls one after another (lax.map, the CPU default) and vmapped together give the same sweep.
+
+    This is also the test that the optimiser (outer_step: weights, BFGS, line
+    search) vmaps over balls member by member, on the path the sweep runs.
+    """
     from jaxpitch import bfgs
     from jaxpitch.balls import BALLS
     from jaxpitch.model import default_arm
