@@ -119,7 +119,7 @@ class Config:
     dyn_steps: int = 301
     dyn_repeats: int = 50
     obj_steps: int | None = None  # None: the default motion (301 samples)
-    obj_repeats: int = 50
+    obj_repeats: int = 100
     n_balls: int = 8
     optimize: OptimizeConfig = OptimizeConfig()
     bfgs_repeats: int = 5

@@ -37,11 +37,12 @@ def stats_of(times) -> dict:
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": len(times)}
 
 
-def measure(fn, *args, repeats: int = 50, warmup: int = 3, return_output: bool = False):
+def measure(fn, *args, repeats: int = 50, warmup: int = 10, return_output: bool = False):
     """Compile time and run-time statistics of a jitted ``fn(*args)`` [s].
 
     The first call (tracing + XLA compilation + one run) is reported as
-    ``compile_s``; then ``warmup`` untimed calls; then ``repeats`` timed calls,
+    ``compile_s``; then ``warmup`` untimed calls (10 by default: on this VM the first few
+    calls after a compilation ran up to 2x slower); then ``repeats`` timed calls,
     each ended by ``jax.block_until_ready``. With ``return_output`` returns
     ``(stats, output of the last call)``.
     """

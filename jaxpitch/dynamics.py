@@ -6,7 +6,10 @@ release: pass ``ball``) or gone (after release: ``ball=None``). Gravity acts
 along ``presets.GRAVITY``. They share only the forward kinematics: the trace
 form works with 4x4 transforms and pseudo-inertia matrices, the Newton-Euler
 form with 6-D spatial vectors and spatial inertias. Each is the other's test
-oracle.
+oracle. The objective's hot path, :func:`arm_newton_euler`, is the same
+Newton-Euler recursion over the 7 arm joints only, on a trunk motion computed
+once (:func:`trunk_motion`), written for XLA's CPU backend (see its docstring
+and benchmarks/README.md); both full algorithms are its test oracles.
 
 Trace form, derivation (paper eqs. 1-3 regrouped, nothing dropped). With the
 world generator of joint k, G_k = T_{k-1} Xi_k T_{k-1}^{-1} (Xi_k the 4x4
@@ -247,10 +250,12 @@ def _add(*vs):
 
 
 def _sub(a, b):
+    """Difference of two 3-tuples of arrays."""
     return tuple(x - y for x, y in zip(a, b))
 
 
 def _scale(k, a):
+    """A 3-tuple of arrays times a scalar or a broadcastable array."""
     return tuple(k * x for x in a)
 
 
