@@ -19,6 +19,16 @@ GRAD_RTOL = 1e-6  # reverse-mode gradient vs central finite differences
 SPD_EIG_MIN = 1e-6  # smallest eigenvalue of the arm block of M [kg m^2]
 
 
+def assert_grad_matches_central_differences(loss, x0, seed, n_dirs=4, h=1e-6):
+    """Reverse-mode directional derivatives of loss at x0 vs central differences along random directions."""
+    grad = jax.grad(loss)(x0)
+    rng = np.random.default_rng(seed)
+    for _ in range(n_dirs):
+        d = jnp.asarray(rng.normal(size=x0.shape))
+        fd = (loss(x0 + h * d) - loss(x0 - h * d)) / (2 * h)
+        assert abs(fd - jnp.sum(grad * d)) <= GRAD_RTOL * abs(fd)
+
+
 def random_states(seed, n=6, scale=1.5):
     rng = np.random.default_rng(seed)
     return [jnp.asarray(rng.normal(size=(n, 12)) * s) for s in (scale, 4 * scale, 40 * scale)]
@@ -143,13 +153,7 @@ def test_gradient_against_finite_differences():
         tau = inverse_dynamics(arm, x, qd, qdd, ball, method="rnea")
         return jnp.sum(tau[:, 5:] ** 2)
 
-    grad = jax.grad(loss)(q)
-    rng = np.random.default_rng(5)
-    for _ in range(4):
-        d = jnp.asarray(rng.normal(size=q.shape))
-        h = 1e-6
-        fd = (loss(q + h * d) - loss(q - h * d)) / (2 * h)
-        assert abs(fd - jnp.sum(grad * d)) <= GRAD_RTOL * abs(fd)
+    assert_grad_matches_central_differences(loss, q, seed=5)
 
 
 def test_trace_and_rnea_gradients_agree():
@@ -254,11 +258,4 @@ def test_arm_pass_gravity_and_gradient():
         o = arm_newton_euler(arm, trunk, x[0], x[1], x[2], ball)
         return jnp.sum(o.tau_free[5:] ** 2) + jnp.sum((o.tau_free + o.tau_ball) ** 2) + jnp.sum(o.ball_velocity**2)
 
-    x0 = jnp.stack([q.T[5:], qd.T[5:], qdd.T[5:]])
-    grad = jax.grad(loss)(x0)
-    rng = np.random.default_rng(14)
-    for _ in range(4):
-        d = jnp.asarray(rng.normal(size=x0.shape))
-        h = 1e-6
-        fd = (loss(x0 + h * d) - loss(x0 - h * d)) / (2 * h)
-        assert abs(fd - jnp.sum(grad * d)) <= GRAD_RTOL * abs(fd)
+    assert_grad_matches_central_differences(loss, jnp.stack([q.T[5:], qd.T[5:], qdd.T[5:]]), seed=14)
