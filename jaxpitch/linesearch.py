@@ -196,16 +196,20 @@ def search_start(
     return state, SearchConsts(p=p, f0=f0, dphi0=dphi0, max_step=max_step)
 
 
-def search_trial(s: _State) -> jax.Array:
-    """The next trial step: the bracketing step, or the safeguarded secant step in the zoom phase."""
+def _zoom_choice(s: _State):
+    """The zoom phase's trial, whether it is the secant step, and the bracket width: (trial, use_secant, width)."""
     a, b = jnp.minimum(s.a_lo, s.a_hi), jnp.maximum(s.a_lo, s.a_hi)
     width = b - a
     # Secant step on phi' between the bracket ends (see module docstring).
     secant = s.a_lo - s.d_lo * _safe_div(s.a_hi - s.a_lo, s.d_hi - s.d_lo)
     inner = jnp.isfinite(secant) & (secant >= a + _INNER * width) & (secant <= b - _INNER * width)
     use_secant = inner & (~s.force_bisect)
-    zoom_trial = jnp.where(use_secant, secant, 0.5 * (s.a_lo + s.a_hi))
-    return jnp.where(s.zoom, zoom_trial, s.alpha)
+    return jnp.where(use_secant, secant, 0.5 * (s.a_lo + s.a_hi)), use_secant, width
+
+
+def search_trial(s: _State) -> jax.Array:
+    """The next trial step: the bracketing step, or the safeguarded secant step in the zoom phase."""
+    return jnp.where(s.zoom, _zoom_choice(s)[0], s.alpha)
 
 
 def search_update(s: _State, c: SearchConsts, trial, f, aux, g, *, c1: float = 1e-4, c2: float = 0.9) -> _State:
@@ -217,11 +221,7 @@ def search_update(s: _State, c: SearchConsts, trial, f, aux, g, *, c1: float = 1
     f0, dphi0, max_step = c.f0, c.dphi0, c.max_step
     curv_tol = -c2 * dphi0  # c2 |phi'(0)|
     eps = jnp.finfo(dtype).eps
-    a, b = jnp.minimum(s.a_lo, s.a_hi), jnp.maximum(s.a_lo, s.a_hi)
-    width = b - a
-    secant = s.a_lo - s.d_lo * _safe_div(s.a_hi - s.a_lo, s.d_hi - s.d_lo)
-    inner = jnp.isfinite(secant) & (secant >= a + _INNER * width) & (secant <= b - _INNER * width)
-    use_secant = inner & (~s.force_bisect)
+    _, use_secant, width = _zoom_choice(s)  # how this trial was chosen (search_trial)
 
     f = jnp.asarray(f, dtype)
     d = jnp.vdot(g, c.p)
