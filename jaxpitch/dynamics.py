@@ -108,6 +108,22 @@ def _cross_motion(w1, v1, w2, v2):
     return jnp.cross(w1, w2, axis=0), jnp.cross(w1, v2, axis=0) + jnp.cross(v1, w2, axis=0)
 
 
+def _forward_pass(sw, sv, qd_t, qdd_t, g):
+    """Spatial velocity and acceleration of every frame of a serial chain (world-origin Plucker).
+
+    v_i = v_{i-1} + S_i qd_i, a_i = a_{i-1} + S_i qdd_i + v_i x S_i qd_i with
+    a_{-1} = (0, -g) (Featherstone 2008 Table 5.1, section 5.3): cumulative sums
+    over the joints. Args: joint twists sw, sv (J, 3, T); qd_t, qdd_t (J, T);
+    g (3,) [m/s^2]. Returns (w, v, aw, av), each (J, 3, T).
+    """
+    dw, dv = sw * qd_t[:, None, :], sv * qd_t[:, None, :]
+    vw, vv = jnp.cumsum(dw, axis=0), jnp.cumsum(dv, axis=0)
+    cw, cv = jax.vmap(_cross_motion)(vw, vv, dw, dv)
+    aw = jnp.cumsum(sw * qdd_t[:, None, :] + cw, axis=0)
+    av = jnp.cumsum(sv * qdd_t[:, None, :] + cv, axis=0) - g[None, :, None]
+    return vw, vv, aw, av
+
+
 def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=None):
     """Recursive Newton-Euler per body: the generalised forces of each body (B, 12, T).
 
@@ -122,12 +138,7 @@ def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=Non
     dtype = q_t.dtype
     c = chain(arm, q_t)
     sw, sv = _joint_twists(c)  # (12, 3, T)
-    vw = jnp.cumsum(sw * qd_t[:, None, :], axis=0)
-    vv = jnp.cumsum(sv * qd_t[:, None, :], axis=0)
-    cw, cv = jax.vmap(_cross_motion)(vw, vv, sw * qd_t[:, None, :], sv * qd_t[:, None, :])
-    g = _gravity(dtype, gravity)
-    aw = jnp.cumsum(sw * qdd_t[:, None, :] + cw, axis=0)
-    av = jnp.cumsum(sv * qdd_t[:, None, :] + cv, axis=0) - g[None, :, None]
+    vw, vv, aw, av = _forward_pass(sw, sv, qd_t, qdd_t, _gravity(dtype, gravity))
 
     # Bodies as (frame, mass, centre of mass, inertia about it), each in its own
     # frame: the three segments and, held, the ball as a fourth body on frame 11
@@ -203,13 +214,8 @@ def trunk_motion(arm: ArmModel, q_t, qd_t, qdd_t, gravity=None) -> TrunkMotion:
     c = chain(arm, q_t)
     sw, sv = _joint_twists(c)
     sw, sv = sw[:5], sv[:5]
-    dw, dv = sw * qd_t[:5, None, :], sv * qd_t[:5, None, :]
-    cw, cv = jax.vmap(_cross_motion)(jnp.cumsum(dw, axis=0), jnp.cumsum(dv, axis=0), dw, dv)
-    g = _gravity(q_t.dtype, gravity)
-    aw = jnp.sum(sw * qdd_t[:5, None, :] + cw, axis=0)
-    av = jnp.sum(sv * qdd_t[:5, None, :] + cv, axis=0) - g[:, None]
-    return TrunkMotion(rot=c.rot[4], pos=c.pos[4], w=jnp.sum(dw, axis=0), v=jnp.sum(dv, axis=0),
-                       aw=aw, av=av, twist_w=sw, twist_v=sv)
+    w, v, aw, av = _forward_pass(sw, sv, qd_t[:5], qdd_t[:5], _gravity(q_t.dtype, gravity))
+    return TrunkMotion(rot=c.rot[4], pos=c.pos[4], w=w[4], v=v[4], aw=aw[4], av=av[4], twist_w=sw, twist_v=sv)
 
 
 class ArmForces(NamedTuple):
