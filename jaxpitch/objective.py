@@ -234,10 +234,14 @@ def _continuous_release_path(t, pos_t, vel_t):
 
 def terms(arm, ball, motion: Motion) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
-    qd, qdd = derivatives(motion.q, motion.dt)
+    return terms_of_arm(arm, ball, *_trunk_and_arm(arm, motion))
+
+
+def _trunk_and_arm(arm, motion: Motion):
+    """What the arm pass needs from a motion: (trunk motion, t, theta5..11 with derivatives (7, 3, N))."""
+    qd, qdd = derivatives(motion.q, motion.t[1] - motion.t[0])
     trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
-    qa = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
-    return terms_of_arm(arm, ball, trunk, motion.t, qa)
+    return trunk, motion.t, jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
 
 
 def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa) -> Terms:
@@ -328,14 +332,11 @@ def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = Objective
     Also computes what y never moves: the trunk's motion (theta0..4) and the
     initial arm joints with their derivatives, and the B-splines' derivatives.
     """
-    dt = motion.t[1] - motion.t[0]
-    qd, qdd = derivatives(motion.q, dt)
-    trunk = trunk_motion(arm, motion.q.T, qd.T, qdd.T)
-    arm0 = jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
+    trunk, _, arm0 = _trunk_and_arm(arm, motion)
     basis = basis_t = None
     if settings.parameterization == "bspline":
         basis = jnp.asarray(bspline_basis(np.asarray(motion.t), settings.n_basis), dtype=motion.q.dtype)
-        bd, bdd = derivatives(basis, dt)
+        bd, bdd = derivatives(basis, motion.t[1] - motion.t[0])
         basis_t = jnp.concatenate([basis.T, bd.T, bdd.T], axis=1)
     args = ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis,
                          weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
