@@ -67,7 +67,7 @@ def parse_args(argv=None):
                    help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
     p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
     p.add_argument("--batch", type=int, default=1, metavar="B",
-                   help="balls vmapped together (default 1: one after another, fastest on a CPU; "
+                   help="balls vmapped together (default 1: one after another, as fast on a CPU and quicker to compile; "
                         "the number of balls on an accelerator)")
     return p.parse_args(argv)
 

@@ -7,12 +7,12 @@ interrupted sweep resumes from its last finished outer iteration. Inside each
 step everything (inner BFGS, line search, dynamics) is one compiled program.
 
 Inside that program the balls go through ``lax.map`` in groups of ``batch``
-that are vmapped together. On a CPU ``batch=1`` (one ball after another) is
-the fastest: vmapped ``while_loop``s run in lockstep, every member computing
-until the slowest BFGS iteration and line search of its group is done
-(measured on 2 cores: 8 vmapped balls cost 18x one ball per BFGS iteration,
-benchmarks/README.md). On an accelerator, where a batch costs little more than
-one ball, ``batch=len(balls)`` vmaps them all.
+that are vmapped together. On 2 CPU cores ``batch=1`` (one ball after another)
+and ``batch=8`` run the 8-ball sweep equally fast (7.5 s each; a vmapped
+evaluation costs about as much per ball as a single one), and ``batch=1``
+compiles the smaller program, so it is the default (benchmarks/README.md,
+findings 6-7). On an accelerator, where a batch costs little more than one
+ball, ``batch=len(balls)`` vmaps them all.
 File I/O only through :mod:`jaxpitch.files`; never imported by the core.
 """
 
