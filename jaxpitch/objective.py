@@ -22,17 +22,21 @@ take-back and ends in the follow-through, where the arm joins the rest of the
 body's captured motion (the paper recombines the optimised arm with the
 original whole-body motion), so the ends must match it.
 
-Penalties (smooth squared hinges, so the gradient is continuous):
-- P_speed = max(0, v_thr - v_release)^2 [(m/s)^2], v_thr = 35 m/s;
-- P_range = int sum_i (max(0, theta_i - hi_i)^2 + max(0, lo_i - theta_i)^2) dt
+Penalties (C2 squared hinges :func:`hinge2`, onset widths s = presets.PENALTY_ONSET;
+h_s(x) ~ max(0, x)^2):
+- P_speed = h_s(v_thr - v_release) [(m/s)^2], v_thr = 35 m/s;
+- P_range = int sum_i (h_s(theta_i - hi_i) + h_s(lo_i - theta_i)) dt
   [rad^2 s] with presets.JOINT_RANGES_DEG (AAOS; pitchers' layback allowed);
-- P_torque = int sum_i max(0, |tau_i| - thr_i)^2 dt [N^2 m^2 s] with 50 N m for
-  the elbow joints theta8, theta9 and 10 N m for the wrist joints theta10, theta11.
+- P_torque = int sum_i (h_s(tau_i - thr_i) + h_s(-tau_i - thr_i)) dt [N^2 m^2 s] with
+  50 N m for the elbow joints theta8, theta9 and 10 N m for the wrist joints theta10, theta11.
 
-Torques: Newton-Euler with the ball held up to and including the release sample
-(paper's rule, :mod:`jaxpitch.release`) and gone after it. The torque rate of
-each phase is that phase's own derivative; the step at release (the ball leaving
-the hand) is not a rate and is not penalised.
+Torques: Newton-Euler with the ball held until the continuous-time release t*
+(the paper's rule, :func:`jaxpitch.release.smooth_release`) and gone after it;
+each time integral switches from the held to the free integrand at t*
+(:func:`_split_integral`). The torque rate of each phase is that phase's own
+derivative; the step at release (the ball leaving the hand) is not a rate and
+is not penalised. E is C1 in y everywhere (no |x|, max or argmax in a
+differentiated path; tests/test_objective.py checks it with finite differences).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ import numpy as np
 from jaxpitch import presets
 from jaxpitch.dynamics import TrunkMotion, arm_newton_euler, trunk_motion
 from jaxpitch.motion import Motion, derivatives
-from jaxpitch.release import ball_path, release_from_path
+from jaxpitch.release import SmoothRelease, ball_path, smooth_release
 
 ARM = slice(5, 12)
 N_TERMS = 5
@@ -71,12 +75,16 @@ class ObjectiveSettings:
     finite-difference scheme 3 hold q and qd, 4 also qdd; default 4).
     zero_penalty_scale: the unit violation a zero penalty is normalised by (see
     :func:`normalise_weights`): (release speed [m/s], joint range [deg], torque [N m]).
+    penalty_onset: onset widths of the penalties' C2 hinges (:func:`hinge2`):
+    (release speed [m/s], joint angle [deg], torque [N m]); zeros give the plain
+    C1 max(0, x)^2.
     """
 
     parameterization: str = "bspline"
     n_basis: int = 15
     n_fixed_end: int = 4
     zero_penalty_scale: tuple = (1.0, 1.0, 1.0)
+    penalty_onset: tuple = presets.PENALTY_ONSET
 
     def __post_init__(self):
         if self.parameterization not in ("bspline", "samples"):
@@ -99,15 +107,16 @@ def bspline_basis(t, n_basis: int) -> np.ndarray:
     so every spline and its first two derivatives vanish at the span's ends
     (de Boor 1978, ch. IX, the uniform cubic B-spline).
     """
-    t = np.asarray(t, dtype=float)
+    xp = np if isinstance(t, (np.ndarray, list, tuple)) else jnp  # numpy in, numpy out; traced t works too
+    t = xp.asarray(t)
     c = BSPLINE_CLEAR_SAMPLES - 1
     span = t[-1 - c] - t[c]
     h = span / (n_basis + 3)
-    centres = t[c] + h * (np.arange(n_basis) + 2)
-    u = np.abs((t[:, None] - centres[None, :]) / h)
+    centres = t[c] + h * (xp.arange(n_basis) + 2)
+    u = xp.abs((t[:, None] - centres[None, :]) / h)
     inner = (4.0 - 6.0 * u**2 + 3.0 * u**3) / 6.0
     outer = (2.0 - u) ** 3 / 6.0
-    return np.where(u < 1.0, inner, np.where(u < 2.0, outer, 0.0))
+    return xp.where(u < 1.0, inner, xp.where(u < 2.0, outer, 0.0))
 
 
 @jax.tree_util.register_dataclass
@@ -182,8 +191,9 @@ class Terms(NamedTuple):
 
     values: jax.Array  # (5,): J0 [N^2 m^2 s], J1 [N^2 m^2 / s], J2 [(m/s)^2], J3 [rad^2 s], J4 [N^2 m^2 s]
     tau: jax.Array  # (N, 12) torques, held before and at release, free after (the release sample: its held share)
-    release_index: jax.Array
-    release_speed: jax.Array  # [m/s]
+    release_index: jax.Array  # the paper's release sample
+    release_speed: jax.Array  # [m/s] at the continuous-time release t*
+    release_time: jax.Array  # t* [s]
     peak_torque: jax.Array  # (7,) max |tau_i| for theta5..11 [N m]
 
 
@@ -192,49 +202,56 @@ def _trapezoid(f, dt):
     return dt * (jnp.sum(f, axis=-1) - 0.5 * (f[..., 0] + f[..., -1]))
 
 
-def continuous_release(arm, motion: Motion, ball):
-    """Release sample, the held share of that sample and the release speed, continuous in the motion.
-
-    The paper's rule picks a sample (:func:`jaxpitch.release.release_index`);
-    as the motion changes, the pick jumps to a neighbour and E would jump with
-    it (the held/free torque switch and the release speed move by one sample),
-    which no line search can cross. A parabola through the horizontal speed at
-    the picked sample and its neighbours places the release at t* = t_i +
-    delta dt (|delta| <= 1/2, the peak of the parabola); sample i then carries
-    the ball for the fraction delta + 1/2 of its torque, and the release speed
-    is the ball speed interpolated linearly at t*. When the pick moves from i
-    to i + 1 (equal horizontal speeds there) both sides give t* = t_i + dt/2,
-    the same torque shares and the same speed, so E is continuous (except
-    where the pick is clipped at the edge of the downward-moving samples).
+def continuous_release(arm, motion: Motion, ball) -> SmoothRelease:
+    """The release in continuous time for a motion (:func:`jaxpitch.release.smooth_release`).
 
     Args: arm; motion; ball: the held ball.
-    Returns: (index (), held fraction of that sample (), release speed [m/s] ()).
+    Returns: :class:`jaxpitch.release.SmoothRelease` (the paper's sample, t* [s],
+    the ball's velocity [m/s] and speed [m/s] at t*).
     """
-    pos, vel = ball_path(arm, motion, ball)
-    return _continuous_release_path(motion.t, pos.T, vel.T)
+    _, vel = ball_path(arm, motion, ball)
+    return smooth_release(motion.t, vel.T)
 
 
-def _continuous_release_path(t, pos_t, vel_t):
-    """:func:`continuous_release` from a ball path, time last: pos [m], vel [m/s] (3, N)."""
-    rel = release_from_path(t, pos_t.T, vel_t.T)
-    n = vel_t.shape[1]
-    i = rel.index
-    lo, hi = jnp.maximum(i - 1, 0), jnp.minimum(i + 1, n - 1)
-    horiz = jnp.sqrt(vel_t[0] ** 2 + vel_t[1] ** 2 + 1e-30)
-    speed = jnp.sqrt(jnp.sum(vel_t**2, axis=0) + 1e-30)
-    sm, s0, sp = horiz[lo], horiz[i], horiz[hi]
-    curv = sm - 2.0 * s0 + sp
-    safe = jnp.where(curv < -1e-12, curv, -1.0)
-    delta = jnp.where(curv < -1e-12, jnp.clip(0.5 * (sm - sp) / safe, -0.5, 0.5), 0.0)
-    # speed at t*: linear between sample i and the neighbour on t*'s side, so both
-    # picks give 0.5 (v_i + v_i+1) where the pick changes (exactly continuous)
-    v_star = (1.0 - jnp.abs(delta)) * speed[i] + jnp.abs(delta) * jnp.where(delta >= 0, speed[hi], speed[lo])
-    return i, delta + 0.5, v_star
+def _split_integral(held, free, t_rel, t, dt):
+    """int_0^T f dt with f = held before t_rel and free after, both linear between samples.
+
+    = trapezoid(free) + int_{t_0}^{t_rel} (held - free) dt, the second integral
+    exact for the piecewise-linear interpolant of held - free, so the result is
+    C1 in t_rel (its derivative is held(t_rel) - free(t_rel)) and C1 in the samples.
+
+    Args: held, free: integrands at the samples (N,); t_rel: release time [s] ();
+    t: grid [s] (N,); dt: step [s].
+    """
+    n = t.shape[0]
+    d = held - free
+    x = jnp.clip((t_rel - t[0]) / dt, 0.0, n - 1.0)
+    j = jnp.clip(jnp.floor(jax.lax.stop_gradient(x)), 0, n - 2).astype(jnp.int32)
+    u = x - j
+    k = jnp.arange(n)
+    full = jnp.where(k < j, 1.0, 0.0) * 0.5 * (d + jnp.roll(d, -1))  # segments [t_k, t_k+1] before t_j
+    d_j, d_j1 = d[j], d[j + 1]
+    part = d_j * u + 0.5 * (d_j1 - d_j) * u**2
+    return _trapezoid(free, dt) + dt * (jnp.sum(full) + part)
 
 
-def terms(arm, ball, motion: Motion) -> Terms:
+def hinge2(x, s: float = 0.0):
+    """The penalty shape: a squared hinge with a cubic onset of width s >= 0 (same unit as x).
+
+    s = 0: max(0, x)^2, C1 (its curvature jumps from 0 to 2 at x = 0).
+    s > 0: x^3 / (3 s) for 0 <= x < s, x^2 - s x + s^2 / 3 for x >= s, 0 below 0:
+    value, slope and curvature (2 x / s, then 2) are continuous, so the penalty is
+    C2 and differs from max(0, x)^2 by at most s x (presets.PENALTY_ONSET).
+    """
+    xp = jnp.where(x > 0, x, 0.0)
+    if s == 0.0:
+        return xp**2
+    return jnp.where(xp < s, xp**3 / (3 * s), xp**2 - s * xp + s**2 / 3)
+
+
+def terms(arm, ball, motion: Motion, settings: "ObjectiveSettings | None" = None) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
-    return terms_of_arm(arm, ball, *_trunk_and_arm(arm, motion))
+    return terms_of_arm(arm, ball, *_trunk_and_arm(arm, motion), settings)
 
 
 def _trunk_and_arm(arm, motion: Motion):
@@ -244,36 +261,51 @@ def _trunk_and_arm(arm, motion: Motion):
     return trunk, motion.t, jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
 
 
-def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa) -> Terms:
+def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa, settings: "ObjectiveSettings | None" = None) -> Terms:
     """The five terms of eq. (4) from the trunk motion and the arm joints (unweighted).
 
     Args: arm; ball; trunk: :func:`jaxpitch.dynamics.trunk_motion`; t: grid [s]
     (N,); qa: theta5..11, their velocities and accelerations, time last (7, 3, N)
-    (:func:`arm_motion`). The objective's hot path: one Newton-Euler pass over
+    (:func:`arm_motion`); settings: :class:`ObjectiveSettings` (the penalty
+    shape; default if None). The objective's hot path: one Newton-Euler pass over
     the arm gives both torque series and the ball's path.
+
+    Every term is C1 in the motion: the release time t* is continuous-time and C1
+    (:func:`jaxpitch.release.smooth_release`); the torque terms integrate the
+    held-ball integrand up to t* and the free one after it
+    (:func:`_split_integral`); the penalties are C2 squared hinges
+    (:func:`hinge2`) with no |x|.
     """
     dt = t[1] - t[0]
     out = arm_newton_euler(arm, trunk, qa[:, 0], qa[:, 1], qa[:, 2], ball)
-    idx, frac, v_rel = _continuous_release_path(t, out.ball_position, out.ball_velocity)
-    n = jnp.arange(t.shape[0])
-    w = jnp.where(n < idx, 1.0, jnp.where(n == idx, frac, 0.0))  # share of the held ball (N,)
-    t_arm = out.tau_free[ARM] + w * out.tau_ball[ARM]
-    r_arm = derivatives(out.tau_free[ARM], dt, axis=-1)[0] + w * derivatives(out.tau_ball[ARM], dt, axis=-1)[0]
+    rel = smooth_release(t, out.ball_velocity)
+    free, held = out.tau_free[ARM], out.tau_free[ARM] + out.tau_ball[ARM]
+    r_free = derivatives(out.tau_free[ARM], dt, axis=-1)[0]
+    r_held = r_free + derivatives(out.tau_ball[ARM], dt, axis=-1)[0]
 
-    j0 = _trapezoid(jnp.sum(t_arm**2, axis=0), dt)
-    j1 = _trapezoid(jnp.sum(r_arm**2, axis=0), dt)
-    j2 = jnp.maximum(presets.RELEASE_SPEED_THRESHOLD - v_rel, 0.0) ** 2
+    s = ObjectiveSettings() if settings is None else settings
+    on_speed, on_deg, on_tau = s.penalty_onset
+    on_deg = float(np.deg2rad(on_deg))
+    thr = np.asarray(TORQUE_THRESHOLDS)
+    lim = np.isfinite(thr)
+
+    def over(tau):  # sum over the limited joints of the squared excess of |tau| over its threshold
+        th = thr[lim][:, None]
+        return jnp.sum(hinge2(tau[lim] - th, on_tau) + hinge2(-tau[lim] - th, on_tau), axis=0)
+
+    j0 = _split_integral(jnp.sum(held**2, axis=0), jnp.sum(free**2, axis=0), rel.time, t, dt)
+    j1 = _split_integral(jnp.sum(r_held**2, axis=0), jnp.sum(r_free**2, axis=0), rel.time, t, dt)
+    j2 = hinge2(presets.RELEASE_SPEED_THRESHOLD - rel.speed, on_speed)
     lo, hi = np.deg2rad(np.asarray(presets.JOINT_RANGES_DEG)).T
     th = qa[:, 0]
-    j3 = _trapezoid(jnp.sum(jnp.maximum(th - hi[:, None], 0.0) ** 2 + jnp.maximum(lo[:, None] - th, 0.0) ** 2, axis=0), dt)
-    thr = np.asarray(TORQUE_THRESHOLDS)
-    limited = np.isfinite(thr)
-    over = jnp.maximum(jnp.abs(t_arm[limited]) - thr[limited][:, None], 0.0)
-    j4 = _trapezoid(jnp.sum(over**2, axis=0), dt)
+    j3 = _trapezoid(jnp.sum(hinge2(th - hi[:, None], on_deg) + hinge2(lo[:, None] - th, on_deg), axis=0), dt)
+    j4 = _split_integral(over(held), over(free), rel.time, t, dt)
+    w = (t <= rel.time).astype(t.dtype)  # for the reports: the ball held at the samples up to t*
+    t_arm = jax.lax.stop_gradient(free + w * out.tau_ball[ARM])
     tau = (out.tau_free + w * out.tau_ball).T
     return Terms(
-        values=jnp.stack([j0, j1, j2, j3, j4]), tau=tau, release_index=idx, release_speed=v_rel,
-        peak_torque=jnp.max(jnp.abs(t_arm), axis=1),
+        values=jnp.stack([j0, j1, j2, j3, j4]), tau=tau, release_index=rel.index, release_speed=rel.speed,
+        release_time=rel.time, peak_torque=jnp.max(jnp.abs(t_arm), axis=1),
     )
 
 
@@ -307,8 +339,9 @@ class Aux(NamedTuple):
 
     terms: jax.Array  # (5,) unweighted J0..J4
     weighted: jax.Array  # (5,) W_k J_k
-    release_index: jax.Array
-    release_speed: jax.Array  # [m/s]
+    release_index: jax.Array  # the paper's release sample
+    release_speed: jax.Array  # [m/s] at t*
+    release_time: jax.Array  # t* [s]
     peak_torque: jax.Array  # (7,) [N m]
 
 
@@ -319,10 +352,10 @@ def objective(y, args: ObjectiveArgs):
       y: parameters (see :func:`n_params`), float64.
       args: :class:`ObjectiveArgs`.
     """
-    tr = terms_of_arm(args.arm, args.ball, args.trunk, args.t, arm_motion(y, args))
+    tr = terms_of_arm(args.arm, args.ball, args.trunk, args.t, arm_motion(y, args), args.settings)
     weighted = args.weights * tr.values
     aux = Aux(terms=tr.values, weighted=weighted, release_index=tr.release_index,
-              release_speed=tr.release_speed, peak_torque=tr.peak_torque)
+              release_speed=tr.release_speed, release_time=tr.release_time, peak_torque=tr.peak_torque)
     return jnp.sum(weighted), aux
 
 
@@ -335,13 +368,13 @@ def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = Objective
     trunk, _, arm0 = _trunk_and_arm(arm, motion)
     basis = basis_t = None
     if settings.parameterization == "bspline":
-        basis = jnp.asarray(bspline_basis(np.asarray(motion.t), settings.n_basis), dtype=motion.q.dtype)
+        basis = jnp.asarray(bspline_basis(motion.t, settings.n_basis), dtype=motion.q.dtype)
         bd, bdd = derivatives(basis, motion.t[1] - motion.t[0])
         basis_t = jnp.concatenate([basis.T, bd.T, bdd.T], axis=1)
     args = ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis,
                          weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
                          basis_t=basis_t, settings=settings)
     if weights is None:
-        vals = terms_of_arm(arm, ball, trunk, motion.t, arm0).values
+        vals = terms_of_arm(arm, ball, trunk, motion.t, arm0, settings).values
         weights = normalise_weights(vals, motion.t[-1] - motion.t[0], settings)
     return dataclasses.replace(args, weights=jnp.asarray(weights))

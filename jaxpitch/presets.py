@@ -53,6 +53,12 @@ ELBOW_TORQUE_THRESHOLD = 50.0
 #: Ratio v0 : (terms 2..5) of the weight-normalisation rule [P], i.e. the five
 #: terms stand 1 : 1 : 1 : 3 : 2 at the initial motion.
 WEIGHT_RATIOS = (1.0, 1.0, 1.0, 3.0, 2.0)
+#: Onset widths of the penalties' C2 squared hinges [ours; the paper gives no
+#: penalty shape]: (release speed [m/s], joint angle [deg], joint torque [N m]).
+#: Below the width the penalty grows as x^3 / (3 s), above it as x^2 - s x + s^2/3,
+#: so it is twice continuously differentiable; docs/model.md has the evidence
+#: (BFGS stalls on the plain max(0, x)^2, whose curvature jumps).
+PENALTY_ONSET = (0.1, 1.0, 1.0)
 
 # --------------------------------------------------------------------------
 # Paper, Table 1: physical data for the upper limb

@@ -74,3 +74,153 @@ def release_from_path(t, pos, vel) -> Release:
         index=idx, valid=valid, time=t[idx], position=pos[idx], velocity=v,
         speed=jnp.sqrt(jnp.sum(v**2) + 1e-30), horizontal_speed=horiz[idx],
     )
+
+
+# --- the release in continuous time (the objective's, C1 in the motion) -----------------------------
+
+#: Samples either side of the paper's release sample over which the continuous-time
+#: release is sought (the window of the local interpolant).
+_HALF_WINDOW = 6
+#: Newton iterations for the stationary point of the horizontal speed and for the
+#: zero of the vertical velocity (each started at a sample, kept inside its bracket).
+_NEWTON_STEPS = 8
+#: Width of the smooth maximum between the horizontal-speed peak and the start of the
+#: downward motion, as a fraction of the time step (see :func:`smooth_release`).
+SMOOTH_MAX_WIDTH = 0.125
+
+
+class SmoothRelease(NamedTuple):
+    """The release in continuous time (:func:`smooth_release`).
+
+    index: the paper's release sample (int ()); time: t* [s] (); velocity: the ball
+    centre's velocity at t* [m/s] (3,); speed: |velocity| [m/s] (); peak_time: the
+    stationary point of the horizontal speed near the sample [s] (); descent_time:
+    where the vertical velocity turns downward near it [s] (), or -inf when it is
+    downward throughout the bracket.
+    """
+
+    index: jax.Array
+    time: jax.Array
+    velocity: jax.Array
+    speed: jax.Array
+    peak_time: jax.Array
+    descent_time: jax.Array
+
+
+def _quasi_interpolant(v):
+    """Control points of the uniform cubic B-spline quasi-interpolant of samples v (..., n).
+
+    c_j = (-v_{j-1} + 8 v_j - v_{j+1}) / 6 reproduces cubics, so the spline
+    s(t) = sum_j c_j B((t - t_j)/dt) is C2 in t and within O(dt^4) of a smooth
+    sampled function (de Boor 1978, ch. XII, quasi-interpolants). The two end
+    samples are extended linearly.
+    """
+    lo = 2.0 * v[..., :1] - v[..., 1:2]
+    hi = 2.0 * v[..., -1:] - v[..., -2:-1]
+    vp = jnp.concatenate([lo, v, hi], axis=-1)
+    return (-vp[..., :-2] + 8.0 * vp[..., 1:-1] - vp[..., 2:]) / 6.0
+
+
+def _spline_eval(c, u):
+    """Value and first two derivatives (in units of the step) of the B-spline with controls c (..., n) at u.
+
+    u: position in samples from the first control (float ()); the segment is
+    floor(u) (a piecewise-constant choice; the spline is C2, so the value and
+    both derivatives are continuous where it changes).
+    """
+    n = c.shape[-1]
+    j = jnp.clip(jnp.floor(jax.lax.stop_gradient(u)), 1, n - 3).astype(jnp.int32)
+    s = u - j
+    cw = jax.lax.dynamic_slice_in_dim(c, j - 1, 4, axis=-1)
+    b = jnp.stack([(1 - s) ** 3, 3 * s**3 - 6 * s**2 + 4, -3 * s**3 + 3 * s**2 + 3 * s + 1, s**3]) / 6.0
+    db = jnp.stack([-3 * (1 - s) ** 2, 9 * s**2 - 12 * s, -9 * s**2 + 6 * s + 3, 3 * s**2]) / 6.0
+    ddb = jnp.stack([6 * (1 - s), 18 * s - 12, -18 * s + 6, 6 * s]) / 6.0
+    return cw @ b, cw @ db, cw @ ddb
+
+
+def smooth_release(t, vel_t) -> SmoothRelease:
+    """The paper's release rule in continuous time, continuously differentiable in the motion.
+
+    The rule (:func:`release_from_path`) picks sample i. Around it the ball
+    velocity is replaced by its C2 cubic-spline quasi-interpolant V(t)
+    (:func:`_quasi_interpolant`, over i +- 4 samples) and
+
+    - t_p: the stationary point of the horizontal speed H(t) = |V_xy(t)| in
+      [t_{i-4}, t_{i+1}] (Newton on H' = 0; the bracket's end if H has none
+      there, which happens only when the peak lies before the downward motion,
+      where t* follows t_d);
+    - t_d: the zero of V_z in [t_{i-4}, t_i], where the ball starts to move
+      down (-inf if V_z < 0 on the whole bracket);
+    - t* = t_d + w softplus((t_p - t_d) / w), w = SMOOTH_MAX_WIDTH dt: a smooth
+      max(t_p, t_d), i.e. the peak of the horizontal speed while the ball moves
+      down, or the start of the downward motion if the speed still rises there
+      (the paper's rule with its corner rounded over dt/8; where the peak lies
+      more than dt after t_d the two differ by less than 1e-3 dt).
+
+    The Newton iterations run on stop-gradient values; one last Newton step is
+    differentiated, which gives the implicit-function derivative of t_p and t_d
+    (H'(t_p) = 0, V_z(t_d) = 0) exactly at the converged points. t*, V(t*) and
+    |V(t*)| are therefore C1 in the motion, also where the sample i changes
+    (both brackets then hold the same roots).
+
+    Args: t: grid [s] (N,); vel_t: ball-centre velocity, time last [m/s] (3, N).
+    Returns: :class:`SmoothRelease`.
+    """
+    n = t.shape[0]
+    dt = t[1] - t[0]
+    rel = release_from_path(t, jnp.zeros((n, 3), vel_t.dtype), vel_t.T)
+    i = rel.index
+    w = 2 * _HALF_WINDOW + 1
+    start = jnp.clip(i - _HALF_WINDOW, 0, n - w)
+    win = jax.lax.dynamic_slice_in_dim(vel_t, start, w, axis=-1)
+    c = _quasi_interpolant(win)  # (3, w): control j sits on sample start + j
+    ui = (i - start).astype(vel_t.dtype)  # the picked sample in window coordinates
+
+    def h_derivs(u):
+        v, dv, ddv = _spline_eval(c, u)
+        h2 = v[0] ** 2 + v[1] ** 2 + 1e-30
+        h = jnp.sqrt(h2)
+        dh = (v[0] * dv[0] + v[1] * dv[1]) / h
+        ddh = (dv[0] ** 2 + dv[1] ** 2 + v[0] * ddv[0] + v[1] * ddv[1]) / h - dh**2 / h
+        return dh, ddh
+
+    def newton(f, u0, lo, hi):
+        def body(_, u):
+            g, dg = f(u)
+            ok = jnp.isfinite(g) & jnp.isfinite(dg) & (dg != 0)
+            step = jnp.clip(jnp.where(ok, g / jnp.where(ok, dg, 1.0), 0.0), -1.0, 1.0)
+            return jnp.clip(u - step, lo, hi)
+
+        u = jax.lax.fori_loop(0, _NEWTON_STEPS, body, jax.lax.stop_gradient(u0))
+        return jax.lax.stop_gradient(u)
+
+    def final_step(f, u, converged):
+        # one differentiated Newton step from the converged root: the implicit-function
+        # derivative of the root; a root not found stays where the bracket stopped it
+        g, dg = f(u)
+        ok = converged & (dg != 0)
+        return u - jnp.where(ok, g / jnp.where(ok, dg, 1.0), 0.0)
+
+    # stationary point of H: H' = 0 with H'' < 0, inside [i - 4, i + 1]
+    up0 = newton(h_derivs, ui, ui - 4.0, ui + 1.0)
+    dh, ddh = h_derivs(up0)
+    up = final_step(h_derivs, up0, (jnp.abs(dh) <= 1e-9 * (1.0 + jnp.abs(ddh))) & (ddh < 0))
+
+    # where V_z turns downward: V_z = 0 inside [i - 4, i]
+    def vz(u):
+        v, dv, _ = _spline_eval(c, u)
+        return v[2], dv[2]
+
+    ud0 = newton(vz, ui, ui - 4.0, ui)
+    found = jnp.abs(vz(ud0)[0]) <= 1e-9 * (1.0 + jnp.abs(_spline_eval(c, ui)[0][2]))
+    ud = final_step(vz, ud0, found)
+    width = SMOOTH_MAX_WIDTH
+    x = (up - ud) / width
+    smooth = ud + width * jnp.where(found, jnp.logaddexp(0.0, jnp.where(found, x, 0.0)), 0.0)
+    us = jnp.where(found, smooth, up)
+    v_star = _spline_eval(c, us)[0]
+    t0 = t[0] + start * dt
+    return SmoothRelease(
+        index=i, time=t0 + us * dt, velocity=v_star, speed=jnp.sqrt(jnp.sum(v_star**2) + 1e-30),
+        peak_time=t0 + up * dt, descent_time=jnp.where(found, t0 + ud * dt, -jnp.inf),
+    )

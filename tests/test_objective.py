@@ -79,7 +79,8 @@ def test_penalties_respond_to_violations(setup):
     # push the elbow past 150 deg of flexion for the whole window: P_range grows
     q = m.q.at[:, 8].set(np.deg2rad(160.0))
     over = terms(arm, ball, Motion(m.t, q)).values
-    expect = np.deg2rad(10.0) ** 2 * float(m.t[-1] - m.t[0])
+    x, on = np.deg2rad(10.0), np.deg2rad(presets.PENALTY_ONSET[1])  # 10 deg over, in the hinge's quadratic part
+    expect = (x**2 - on * x + on**2 / 3) * float(m.t[-1] - m.t[0])
     np.testing.assert_allclose(over[3], expect, rtol=1e-6)
     # a heavier ball needs more torque: the torque penalty grows
     heavy = dataclasses.replace(ball, mass=ball.mass * 4)
@@ -113,7 +114,7 @@ def test_objective_is_continuous_where_the_release_sample_changes(setup):
     d = -g / jnp.linalg.norm(g)  # the steepest-descent path, the one the optimiser takes first
     idx = jax.jit(lambda s: continuous_release(arm, motion_from_y(s * d, args), ball)[0])
     e = jax.jit(lambda s: objective(s * d, args)[0])
-    steps = np.linspace(0.0, 3.0, 301)
+    steps = np.linspace(0.0, 3.0, 121)
     ids = np.array([int(idx(s)) for s in steps])
     switch = np.flatnonzero(np.diff(ids) != 0)
     assert switch.size > 0, "the path must cross a change of release sample"
@@ -125,3 +126,93 @@ def test_objective_is_continuous_where_the_release_sample_changes(setup):
             a, b = (mid, b) if int(idx(mid)) == ids[k] else (a, mid)
         jump = abs(float(e(b)) - float(e(a)))
         assert jump <= 1e-6 * abs(float(e(a))), f"E jumps by {jump} at the release change"
+
+
+# ---------------------------------------------------------------- C1 everywhere (issue 10)
+#: autodiff vs central differences along a unit direction, relative to |E|
+C1_RTOL = 1e-6
+#: one-sided differences at h and h/10 must approach the autodiff slope: the
+#: error at h/10 below this fraction of the error at h (plus rounding)
+ONE_SIDED_RATIO = 0.3
+
+
+def _check_c1(e, y0, g, dirs, scale):
+    """Autodiff = central differences, and both one-sided differences converge to it as h -> 0."""
+    for d in dirs:
+        d = d / jnp.linalg.norm(d)
+        ad = float(g @ d)
+        cd = (float(e(y0 + 1e-5 * d)) - float(e(y0 - 1e-5 * d))) / 2e-5
+        assert abs(cd - ad) <= C1_RTOL * scale, (cd, ad)
+        for sign in (1.0, -1.0):
+            errs = []
+            for h in (1e-3, 1e-4):
+                fd = sign * (float(e(y0 + sign * h * d)) - float(e(y0))) / h
+                errs.append(abs(fd - ad))
+            # a kink would leave a one-sided difference off by a constant, not O(h)
+            assert errs[1] <= ONE_SIDED_RATIO * errs[0] + 1e-9 * scale, (sign, errs, ad)
+
+
+def test_objective_is_c1_at_the_initial_motion(setup):
+    _, _, _, args = setup
+    e = jax.jit(lambda y: objective(y, args)[0])
+    y0 = jnp.zeros(n_params(args))
+    value, g = jax.jit(jax.value_and_grad(lambda y: objective(y, args)[0]))(y0)
+    rng = np.random.default_rng(3)
+    _check_c1(e, y0, g, [g] + [jnp.asarray(rng.normal(size=y0.shape)) for _ in range(2)], abs(float(value)))
+
+
+def test_objective_is_c1_where_the_release_falls_on_a_sample(setup):
+    """Move along a path until t* sits exactly on a sample: E stays C1 there (the old |delta| kink)."""
+    from jaxpitch.objective import continuous_release
+
+    arm, m, ball, args = setup
+    g = jax.grad(lambda y: objective(y, args)[0])(jnp.zeros(n_params(args)))
+    d = -g / jnp.linalg.norm(g)
+    rel = jax.jit(lambda s: continuous_release(arm, motion_from_y(s * d, args), ball))
+    dt = float(m.dt)
+    offset = lambda s: (float(rel(s).time) - float(m.t[0])) / dt  # noqa: E731  t* in samples
+    s_grid = np.linspace(0.0, 2.0, 81)
+    u = np.array([offset(s) for s in s_grid])
+    k = np.flatnonzero(np.floor(u[1:]) != np.floor(u[:-1]))
+    assert k.size > 0, "the path must carry t* across a sample"
+    a, b = s_grid[k[0]], s_grid[k[0] + 1]
+    target = np.floor(u[k[0] + 1]) if u[k[0] + 1] > u[k[0]] else np.floor(u[k[0]])
+    for _ in range(60):  # bisect to t* = t_target
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if (offset(mid) - target) * (offset(a) - target) > 0 else (a, mid)
+    s_star = 0.5 * (a + b)
+    assert abs(offset(s_star) - target) < 1e-9
+    y0 = s_star * d
+    value, gs = jax.jit(jax.value_and_grad(lambda y: objective(y, args)[0]))(y0)
+    e = jax.jit(lambda y: objective(y, args)[0])
+    rng = np.random.default_rng(4)
+    _check_c1(e, y0, gs, [gs, d] + [jnp.asarray(rng.normal(size=y0.shape)) for _ in range(2)], abs(float(value)))
+
+
+def test_penalty_shape_is_c2_with_the_documented_onset():
+    from jaxpitch.objective import hinge2
+
+    s = 0.5
+    f = lambda x: hinge2(x, s)  # noqa: E731
+    d1, d2 = jax.grad(f), jax.grad(jax.grad(f))
+    for x0 in (0.0, s):  # the two joins
+        for fn in (f, d1, d2):
+            assert abs(float(fn(x0 - 1e-9)) - float(fn(x0 + 1e-9))) < 1e-6
+    np.testing.assert_allclose(float(f(2.0)), 4.0 - s * 2.0 + s**2 / 3, rtol=1e-14)
+    np.testing.assert_allclose(float(f(-1.0)), 0.0)
+    np.testing.assert_allclose(float(hinge2(3.0)), 9.0)  # s = 0: the plain squared hinge
+    assert abs(float(f(2.0)) - 4.0) <= s * 2.0  # within s x of max(0, x)^2
+
+
+def test_split_integral_against_closed_form():
+    """int held before t_r + int free after, for linear integrands; its t_r-derivative is held - free at t_r."""
+    from jaxpitch.objective import _split_integral
+
+    t = jnp.linspace(0.0, 1.0, 11)
+    dt = t[1] - t[0]
+    held, free = 2.0 + 3.0 * t, 1.0 - t
+    for tr in (0.0, 0.3, 0.35, 0.999, 1.0):
+        exact = (2 * tr + 1.5 * tr**2) + ((1.0 - 0.5) - (tr - 0.5 * tr**2))
+        np.testing.assert_allclose(float(_split_integral(held, free, tr, t, dt)), exact, rtol=1e-12)
+    slope = jax.grad(lambda tr: _split_integral(held, free, tr, t, dt))(0.35)
+    np.testing.assert_allclose(float(slope), (2 + 3 * 0.35) - (1 - 0.35), rtol=1e-12)

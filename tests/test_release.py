@@ -52,3 +52,53 @@ def test_no_downward_sample_is_reported_invalid():
     q = m.q.at[:, 2].add(jnp.asarray(np.asarray(m.t)) * 200.0)
     rel = release_index(arm, m.__class__(m.t, q), BALLS["baseball"])
     assert not bool(rel.valid)
+
+
+# ------------------------------------------------------------ the release in continuous time
+PEAK_ATOL = 1e-6  # [s] peak and descent times of smooth paths, O(dt^4) interpolation error
+PEAK_SHIFT_ATOL = 5e-3  # d t*/d shift - 1: the interpolant's sub-sample error, periodic in the shift (seen: 1.6e-3)
+SMOOTH_SPEED_RTOL = 2e-5  # speed at t*: the quasi-interpolant's O((dt / width)^4) = 1.1e-5 error on a 50 ms Gaussian
+
+
+def _path(t, tp, td):
+    """A ball path whose horizontal speed peaks at tp and whose vertical velocity turns down at td."""
+    vx = 30.0 * jnp.exp(-(((t - tp) / 0.05) ** 2))
+    vy = 0.1 * vx
+    vz = -600.0 * (t - td)
+    return jnp.stack([vx, vy, vz])
+
+
+def test_smooth_release_finds_the_peak_and_the_descent():
+    from jaxpitch.release import SMOOTH_MAX_WIDTH, smooth_release
+
+    t = jnp.linspace(0.0, 0.86, 301)
+    dt = float(t[1] - t[0])
+    # the peak well inside the downward motion: t* = the peak of the horizontal speed
+    r = jax.jit(smooth_release)(t, _path(t, 0.6331, 0.6300))
+    assert abs(float(r.peak_time) - 0.6331) < PEAK_ATOL and abs(float(r.descent_time) - 0.6300) < PEAK_ATOL
+    assert abs(float(r.time) - 0.6331) < PEAK_ATOL
+    vx = 30.0 * np.exp(-(((float(r.time) - 0.6331) / 0.05) ** 2))
+    vz = -600.0 * (float(r.time) - 0.63)
+    # a descent more than 4 samples before the release sample is outside the bracket: no constraint
+    far = jax.jit(smooth_release)(t, _path(t, 0.6331, 0.6200))
+    assert float(far.descent_time) == -np.inf and abs(float(far.time) - 0.6331) < PEAK_ATOL
+    np.testing.assert_allclose(float(r.speed), np.sqrt(1.01 * vx**2 + vz**2), rtol=SMOOTH_SPEED_RTOL)
+    # the speed still rising when the ball starts down: t* = the start of the descent (+ the rounding)
+    r = jax.jit(smooth_release)(t, _path(t, 0.6200, 0.6331))
+    w = SMOOTH_MAX_WIDTH * dt
+    assert 0.6331 <= float(r.time) <= 0.6331 + w * np.log(2) + PEAK_ATOL
+
+
+def test_smooth_release_time_is_differentiable_across_samples():
+    """t* of a path moved in time is C1 (its derivative by autodiff = finite differences), on and off samples."""
+    from jaxpitch.release import smooth_release
+
+    t = jnp.linspace(0.0, 0.86, 301)
+    dt = float(t[1] - t[0])
+    f = jax.jit(lambda s: smooth_release(t, _path(t, 0.62 + s, 0.61 + s)).time)
+    g = jax.jit(jax.grad(lambda s: smooth_release(t, _path(t, 0.62 + s, 0.61 + s)).time))
+    for s in (0.0, float(t[216]) - 0.62, 0.4 * dt):  # off a sample, exactly on one, between
+        fd = (float(f(s + 1e-7)) - float(f(s - 1e-7))) / 2e-7
+        # the peak moves with the path, up to the interpolant's sub-sample error (periodic in s, O(dt^4))
+        np.testing.assert_allclose(float(g(s)), 1.0, atol=PEAK_SHIFT_ATOL)
+        np.testing.assert_allclose(fd, float(g(s)), atol=1e-5)
