@@ -31,7 +31,23 @@ import numpy as np  # noqa: E402
 from jaxpitch import bfgs, presets  # noqa: E402
 
 QUICK = dict(n_basis=12, max_iter=15, max_outer=1)
-FULL = dict(n_basis=15, max_iter=150, max_outer=4)
+FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
+#: Exit status when a ball did not reach a verified stationary point (without --allow-unconverged).
+EXIT_UNCONVERGED = 3
+def one_sided_ok(err) -> bool:
+    """Forward and backward differences approach the autodiff slope as h -> h/10 (no kink): err (n_dir, 2, 2)."""
+    err = np.asarray(err)
+    return bool(np.all(err[..., 1] <= ONE_SIDED_RATIO * err[..., 0] + ONE_SIDED_FLOOR))
+
+
+#: One-sided differences at h/10 must be this much closer to the autodiff slope than at h
+#: (0.1 for a smooth function; a kink leaves them where they are).
+ONE_SIDED_RATIO = 0.3
+#: ... up to the rounding of E / |E| over h/10 = 1e-5 rad (1e-13 / 1e-5) [1/rad].
+ONE_SIDED_FLOOR = 1e-7
+#: Autodiff and finite-difference slopes (relative to |E|, along unit directions)
+#: must agree to this fraction of the relative gradient (or of its tolerance).
+FD_AGREEMENT = 0.1
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -53,8 +69,12 @@ def parse_args(argv=None):
     p.add_argument("--ball", metavar="NAME:MASS_KG:RADIUS_M", action="append", default=[],
                    help="add a custom sphere, e.g. --ball medicine:1.0:0.10 (repeatable)")
     p.add_argument("--quick", action="store_true",
-                   help=f"a short run (under a minute): {QUICK['n_basis']} splines per joint, "
-                        f"{QUICK['max_iter']} BFGS iterations, {QUICK['max_outer']} outer iteration")
+                   help=f"a short run (under a minute, not converged; implies --allow-unconverged): "
+                        f"{QUICK['n_basis']} splines per joint, {QUICK['max_iter']} BFGS iterations, "
+                        f"{QUICK['max_outer']} outer iteration")
+    p.add_argument("--allow-unconverged", action="store_true",
+                   help=f"exit 0 even when a ball did not converge (default: exit {EXIT_UNCONVERGED} with a one-line "
+                        "reason; the outputs are written either way, with every ball's status)")
     p.add_argument("--out", metavar="DIR", default=os.path.join("results", "sweep_balls"),
                    help="output folder (default results/sweep_balls/)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
@@ -146,7 +166,7 @@ def _run(args) -> int:
     from jaxpitch.model import default_arm
     from jaxpitch.motion import Motion, derivatives
     from jaxpitch.objective import ObjectiveSettings, terms
-    from jaxpitch.optimize import OptimizeConfig
+    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, check_stationary, status_name
     from jaxpitch.sweep import run_sweep
 
     t_start = time.perf_counter()
@@ -169,25 +189,60 @@ def _run(args) -> int:
             mode[k] = v
     config = OptimizeConfig(
         objective=ObjectiveSettings(n_basis=mode["n_basis"]),
-        inner=bfgs.BFGSSettings(max_iter=mode["max_iter"], gtol=0.0, gtol_rel=1e-5, ftol=1e-10),
+        inner=bfgs.BFGSSettings(max_iter=mode["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
         max_outer=mode["max_outer"],
     )
+    allow_unconverged = args.allow_unconverged or args.quick
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     print(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
-    print(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations, "
-          f"<= {mode['max_outer']} outer iterations; output {out}")
+    print(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations per inner loop, "
+          f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
+          f"and motion change < {config.outer_tol:g} rad; output {out}")
     print("  compiling the optimiser (once per settings)...", flush=True)
     res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
                     progress=lambda s: print("  " + s, flush=True))
     names = res["names"]
     t_opt = time.perf_counter() - t_start
-    print(f"  optimised in {t_opt:.1f} s; analysing and plotting...", flush=True)
+    print(f"  optimised in {t_opt:.1f} s; checking stationarity by finite differences...", flush=True)
+    stacked = stack_balls([balls[n] for n in names])
+    chk = jax.device_get(jax.jit(jax.vmap(lambda q, b, w: check_stationary(
+        arm, Motion(t=motion.t, q=q), b, w, config.objective)))(res["q"], stacked, res["weights"]))
+    solver = {}
+    for i, n in enumerate(names):
+        st = status_name(res["status"][i])
+        k = int(res["outer_iterations"][i])
+        fd_ok = bool(float(chk.fd_error[i]) <= FD_AGREEMENT * max(float(chk.rel_grad[i]), REL_GRAD_TOL)
+                     and one_sided_ok(chk.one_sided_error[i]))
+        solver[n] = {
+            "status": st, "converged": st == "converged", "verified": st == "converged" and fd_ok,
+            "outer_iterations": k, "iterations": int(np.sum(np.maximum(res["iterations"][i], 0))),
+            "evaluations": int(np.sum(np.maximum(res["evaluations"][i], 0))),
+            "iterations_per_outer": [int(v) for v in res["iterations"][i][:k]],
+            "evaluations_per_outer": [int(v) for v in res["evaluations"][i][:k]],
+            "inner_status_per_outer": [status_name(v) for v in res["inner_status"][i][:k]],
+            "rel_grad_norm": float(res["grad_norm"][i]), "rel_grad_tolerance": REL_GRAD_TOL,
+            "change_per_outer_rad": [float(v) for v in res["change"][i][:k]],
+            "last_change_rad": float(res["change"][i][k - 1]) if k else None, "outer_tolerance_rad": config.outer_tol,
+            "fd_check": {"rel_grad_autodiff": float(chk.rel_grad[i]), "slope_autodiff": [float(v) for v in chk.slope_ad[i]],
+                         "slope_finite_difference": [float(v) for v in chk.slope_fd[i]],
+                         "max_abs_difference": float(chk.fd_error[i]), "agrees": fd_ok,
+                         "one_sided_error_h_and_h_over_10": [[[float(v) for v in side] for side in d]
+                                                             for d in chk.one_sided_error[i]],
+                         "one_sided_converge": one_sided_ok(chk.one_sided_error[i])},
+        }
+    print("  solver (relative gradient ||dE/dy||_inf/|E| [1/rad]; dq: motion change of the last outer iteration [rad]):")
+    for n in names:
+        b = solver[n]
+        print(f"    {n:18s} {b['status']:15s} outer {b['outer_iterations']:2d}  BFGS iterations {b['iterations']:5d}  "
+              f"rel. gradient {b['rel_grad_norm']:.1e}  dq {b['last_change_rad']:.1e}  "
+              f"finite differences {'agree' if b['fd_check']['agrees'] else 'DISAGREE'}")
+    print("  analysing and plotting...", flush=True)
 
     series, rows, flights = {}, {}, {}
     # torques of every converged motion (held before release, free after), one vmapped call
-    tau_all = jax.jit(jax.vmap(lambda q, b: terms(arm, b, Motion(t=motion.t, q=q)).tau))(
-        res["q"], stack_balls([balls[n] for n in names]))
+    tau_all = jax.jit(jax.vmap(lambda q, b: terms(arm, b, Motion(t=motion.t, q=q), config.objective).tau))(
+        res["q"], stacked)
     taus = {n: np.asarray(tau_all[i]) for i, n in enumerate(names)}
     for i, n in enumerate(names):
         m = Motion(t=motion.t, q=res["q"][i])
@@ -219,13 +274,13 @@ def _run(args) -> int:
                     tau=np.stack([taus[n] for n in names]), ball_path=paths,
                     ball_centre=np.stack([series[n]["ball_centre_position"] for n in names]),
                     hand_end=np.stack([series[n]["hand_end_position"] for n in names]))
-    summary = {"source": source, "settings": mode, "optimisation_seconds": t_opt, "balls": {}}
+    summary = {"source": source, "settings": {**mode, "rel_grad_tolerance": REL_GRAD_TOL,
+                                              "outer_tolerance_rad": config.outer_tol},
+               "optimisation_seconds": t_opt, "all_converged": all(solver[n]["verified"] for n in names), "balls": {}}
     for i, n in enumerate(names):
         g = groups[n]
         summary["balls"][n] = {
-            "status": bfgs.STATUS_NAMES.get(int(res["status"][i]), str(int(res["status"][i]))),
-            "converged_outer": bool(res["converged"][i]), "outer_iterations": int(res["outer_iterations"][i]),
-            "iterations": int(res["iterations"][i]), "evaluations": int(res["evaluations"][i]),
+            **solver[n],
             "objective": float(res["value"][i]),
             "terms": dict(zip(("torque", "torque_rate", "release_speed", "joint_range", "joint_torque"), res["terms"][i])),
             "weights": list(res["weights"][i]), "peak_torque_Nm": dict(zip([f"theta{j}" for j in range(5, 12)], res["peak_torque"][i])),
@@ -242,7 +297,7 @@ def _run(args) -> int:
     figs = []
     for n in names:
         rt = float(rows[n]["release_time"])
-        label = plotting.ball_label(n)
+        label = plotting.ball_label(n) + ("" if solver[n]["verified"] else f", NOT CONVERGED: {solver[n]['status']}")
         for kind, fig in (
             ("joint_angles", plotting.plot_joint_angles(t, res["q"][names.index(n)], rt, f"Joint angle ({label})")),
             ("velocity", plotting.plot_velocities(t, series[n], rt, f"Velocity ({label})", ball=n)),
@@ -254,8 +309,12 @@ def _run(args) -> int:
         t, {n: series[n]["hand_end_acceleration_norm"] for n in names}, release_times=rts), os.path.join(out, "hand_acceleration.png")))
     figs.append(plotting.save_figure(plotting.plot_hand_jerk(
         t, {n: series[n]["hand_end_jerk_norm"] for n in names}, release_times=rts), os.path.join(out, "hand_jerk.png")))
+    unconverged = [n for n in names if not solver[n]["verified"]]
+    fig4_title = ("Converged pitching motion" if not unconverged else
+                  f"Optimised pitching motion (NOT CONVERGED: {', '.join(unconverged)})")
     figs.append(plotting.save_figure(plotting.plot_stick_figures(
-        {n: series[n] for n in names}, t=t, window=(min(rts.values()) - 0.2, max(rts.values()) + 0.1)),
+        {n: series[n] for n in names}, t=t, window=(min(rts.values()) - 0.2, max(rts.values()) + 0.1),
+        title=fig4_title),
         os.path.join(out, "figure4_stick_figures.png")))
     if not args.no_animation:
         figs.append(plotting.animate({n: series[n] for n in names},
@@ -278,13 +337,24 @@ def _run(args) -> int:
     lead = (f"All {n_agree} balls fall in the paper's group." if n_agree == len(comparison) else
             f"{n_agree} of {len(comparison)} balls fall in the paper's group.")
     lines += ["", lead + " " + caveat, "",
-              "## Solver", "", "| ball | status | outer | BFGS iterations | E | release speed [m/s] | peak elbow [N m] | peak wrist [N m] |",
-              "|---|---|---|---|---|---|---|---|"]
+              "## Solver", "",
+              f"Converged means: the last inner BFGS loop ended at a relative gradient ||dE/dy||_inf / |E| below "
+              f"{REL_GRAD_TOL:g} per rad and the outer loop's last motion change max |d theta| was below "
+              f"{config.outer_tol:g} rad; 'FD' says whether central finite differences of E along the gradient and "
+              "two random directions agree with autodiff there.", "",
+              "| ball | status | outer | BFGS iterations | rel. gradient [1/rad] | last change [rad] | FD | E | "
+              "release speed [m/s] | peak elbow [N m] | peak wrist [N m] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, n in enumerate(names):
         b = summary["balls"][n]
         pk = res["peak_torque"][i]
-        lines.append(f"| {n} | {b['status']} | {b['outer_iterations']} | {b['iterations']} | {b['objective']:.4g} | "
-                     f"{b['release_speed_mps']:.2f} | {max(pk[3], pk[4]):.1f} | {max(pk[5], pk[6]):.1f} |")
+        lines.append(f"| {n} | {b['status']} | {b['outer_iterations']} | {b['iterations']} | {b['rel_grad_norm']:.2g} | "
+                     f"{b['last_change_rad']:.2g} | {'agree' if b['fd_check']['agrees'] else 'DISAGREE'} | "
+                     f"{b['objective']:.4g} | {b['release_speed_mps']:.2f} | {max(pk[3], pk[4]):.1f} | "
+                     f"{max(pk[5], pk[6]):.1f} |")
+    if unconverged:
+        lines += ["", f"**Not converged: {', '.join(unconverged)}.** Their motions are where the budget stopped, "
+                  "not optima; read their rows of Table 3 and their figures with that in mind."]
     lines += ["", "## Figures", ""]
     for f in figs:
         lines.append(f"![{os.path.basename(f)}]({os.path.basename(f)})")
@@ -296,6 +366,14 @@ def _run(args) -> int:
     for r in comparison:
         print(f"  {r['ball']:18s} {r['ours']:9s} paper {str(r['paper'] or '-'):9s} {'agree' if r['agree'] else 'DIFFER'}")
     print(f"\nwrote {len(figs) + 5} files to {out} in {time.perf_counter() - t_start:.1f} s")
+    if unconverged:
+        msg = (f"{len(unconverged)} of {len(names)} balls did not converge: "
+               + ", ".join(f"{n} ({solver[n]['status']})" for n in unconverged))
+        if allow_unconverged:
+            print(f"sweep_balls: warning: {msg}", file=sys.stderr)
+        else:
+            print(f"sweep_balls: error: {msg} (outputs written; --allow-unconverged to accept)", file=sys.stderr)
+            return EXIT_UNCONVERGED
     return 0
 
 

@@ -21,15 +21,15 @@ from jaxpitch.kinematics import forward_kinematics, point_kinematics
 from jaxpitch.model import ArmModel, default_arm
 from jaxpitch.motion import Motion, default_motion, make_motion, resample
 from jaxpitch.objective import ObjectiveSettings, objective
-from jaxpitch.optimize import OptimizeConfig, Result, optimize
+from jaxpitch.optimize import OptimizeConfig, Result, Status, check_stationary, optimize, status_name
 from jaxpitch.release import release_index
 
 __all__ = [
-    "ArmModel", "BALLS", "Ball", "Motion", "ObjectiveSettings", "OptimizeConfig", "Result",
-    "ball_flight", "default_arm", "default_motion", "energy", "export_mjcf", "export_urdf",
+    "ArmModel", "BALLS", "Ball", "Motion", "ObjectiveSettings", "OptimizeConfig", "Result", "Status",
+    "ball_flight", "check_stationary", "default_arm", "default_motion", "energy", "export_mjcf", "export_urdf",
     "forward_kinematics", "inverse_dynamics", "load_motion", "make_ball", "make_motion",
     "mass_matrix", "objective", "optimize", "point_kinematics", "release_index", "resample",
-    "stack_balls",
+    "stack_balls", "status_name",
 ]
 
 _LAZY = {"export_urdf": "jaxpitch.export", "export_mjcf": "jaxpitch.export", "load_motion": "jaxpitch.capture"}

@@ -26,13 +26,16 @@ Method (Nocedal & Wright, *Numerical Optimization*, 2nd ed., 2006):
   ``alpha = min(1, 1/||grad f_0||_2)`` (a unit-length first step, as in
   scipy's BFGS).
 
-Termination (per member): ``||grad f_k||_inf <= max(gtol, gtol_rel ||grad f_0||_inf)``
-(CONVERGED); optional relative decrease
-``(f_k - f_{k+1}) <= ftol max(|f_k|, |f_{k+1}|, 1)`` (CONVERGED, disabled with
-``ftol=0``); ``max_iter`` iterations (MAX_ITERATIONS); a failed line search
-(LINESEARCH_FAILED, or NONFINITE when the search met non-finite values); a
-non-finite starting value/gradient (NONFINITE). Failures are reported through
-``status``, never raised.
+Termination (per member): ``||grad f_k||_inf <= max(gtol, gtol_rel ||grad f_0||_inf,
+gtol_value |f_k|)`` (CONVERGED: a stationary point; ``gtol_value`` is the relative
+gradient of Dennis & Schnabel 1996, section 7.2, with typical |y| = 1 and typical
+f = f); optional relative decrease
+``(f_k - f_{k+1}) <= ftol max(|f_k|, |f_{k+1}|, 1)`` (STALLED: it stopped
+changing, which is not a stationary point; disabled with ``ftol=0``); ``max_iter``
+iterations (MAX_ITERATIONS); a failed line search (STALLED, or NONFINITE when the
+search met non-finite values); a non-finite starting value/gradient (NONFINITE).
+Only the gradient test gives CONVERGED. Failures are reported through ``status``,
+never raised.
 
 The line search only accepts finite points with sufficient decrease, so the
 iterates are finite and their values decrease monotonically: the current
@@ -66,6 +69,7 @@ __all__ = [
     "CONVERGED",
     "MAX_ITERATIONS",
     "LINESEARCH_FAILED",
+    "STALLED",
     "NONFINITE",
     "STATUS_NAMES",
     "BFGSSettings",
@@ -83,8 +87,11 @@ RUNNING = -1
 CONVERGED = 0
 #: ``max_iter`` iterations done without convergence.
 MAX_ITERATIONS = 1
-#: The line search found no strong Wolfe step (finite values throughout).
-LINESEARCH_FAILED = 2
+#: No progress above the gradient tolerance: the line search found no strong Wolfe
+#: step (finite values throughout), or the ``ftol`` decrease test stopped it.
+STALLED = 2
+#: The former name of STALLED.
+LINESEARCH_FAILED = STALLED
 #: Non-finite value or gradient at the start or met by a failed line search.
 NONFINITE = 3
 
@@ -92,7 +99,7 @@ STATUS_NAMES = {
     RUNNING: "running",
     CONVERGED: "converged",
     MAX_ITERATIONS: "max_iterations",
-    LINESEARCH_FAILED: "linesearch_failed",
+    STALLED: "stalled",
     NONFINITE: "nonfinite",
 }
 
@@ -106,9 +113,12 @@ class BFGSSettings:
             ``BFGSResult.history``).
         gtol: absolute tolerance on ``||grad f||_inf``.
         gtol_rel: relative tolerance: converged when
-            ``||grad f_k||_inf <= max(gtol, gtol_rel * ||grad f_0||_inf)``.
+            ``||grad f_k||_inf <= max(gtol, gtol_rel * ||grad f_0||_inf, ...)``.
+        gtol_value: tolerance on the relative gradient: converged when
+            ``||grad f_k||_inf <= gtol_value * |f_k|`` (or one of the above).
         ftol: relative-decrease tolerance
-            ``f_k - f_{k+1} <= ftol * max(|f_k|, |f_{k+1}|, 1)``; 0 disables it.
+            ``f_k - f_{k+1} <= ftol * max(|f_k|, |f_{k+1}|, 1)`` ends the run as
+            STALLED (never CONVERGED); 0 disables it.
         c1: sufficient-decrease constant (N&W eq. 3.7a).
         c2: curvature constant (N&W eq. 3.7b; 0.9 for quasi-Newton, N&W p.62).
         ls_max_iter: maximum evaluations per line search.
@@ -120,6 +130,7 @@ class BFGSSettings:
     max_iter: int = 200
     gtol: float = 1e-6
     gtol_rel: float = 0.0
+    gtol_value: float = 0.0
     ftol: float = 0.0
     c1: float = 1e-4
     c2: float = 0.9
@@ -180,6 +191,8 @@ class BFGSResult(NamedTuple):
         aux: aux of fn at y (None without aux).
         history: (max_iter+1,) value per iteration (index 0 = start), NaN after the end.
         grad: (n,) gradient at y (flat).
+        inv_hessian: (n, n) the final inverse-Hessian approximation (to warm-start a
+            related problem, ``minimize(..., inv_hessian0=...)``).
         alphas: (max_iter,) accepted step lengths, NaN after the end.
         slopes: (max_iter, 2) ``(phi'(0), phi'(alpha))`` of each accepted step,
             NaN after the end (to check the strong Wolfe conditions).
@@ -196,6 +209,14 @@ class BFGSResult(NamedTuple):
     grad: jax.Array
     alphas: jax.Array
     slopes: jax.Array
+    inv_hessian: jax.Array
+
+
+def _gtol(gtol, value, settings: BFGSSettings):
+    """The gradient tolerance at a point of value f: max(gtol (absolute and initial-relative), gtol_value |f|)."""
+    if settings.gtol_value > 0:
+        return jnp.maximum(gtol, settings.gtol_value * jnp.abs(value))
+    return gtol
 
 
 def _inf_norm(g):
@@ -233,8 +254,8 @@ def _as_float(y0):
     return y0
 
 
-def _initial_state(y0, f0, aux0, g0, settings: BFGSSettings) -> BFGSState:
-    """:func:`init` given f, aux and the gradient at y0 (one evaluation counted)."""
+def _initial_state(y0, f0, aux0, g0, settings: BFGSSettings, inv_hessian0=None, inv_hessian0_valid=True) -> BFGSState:
+    """:func:`init` given f, aux and the gradient at y0 (one evaluation counted); H_0 = inv_hessian0 or I."""
     dtype = y0.dtype
     n = y0.shape[0]
     f0 = jnp.asarray(f0, dtype)
@@ -244,7 +265,7 @@ def _initial_state(y0, f0, aux0, g0, settings: BFGSSettings) -> BFGSState:
     status = jnp.where(
         ~finite,
         NONFINITE,
-        jnp.where(gnorm <= gtol, CONVERGED, MAX_ITERATIONS if settings.max_iter <= 0 else RUNNING),
+        jnp.where(gnorm <= _gtol(gtol, f0, settings), CONVERGED, MAX_ITERATIONS if settings.max_iter <= 0 else RUNNING),
     ).astype(jnp.int32)
     m = settings.max_iter
     return BFGSState(
@@ -252,8 +273,8 @@ def _initial_state(y0, f0, aux0, g0, settings: BFGSSettings) -> BFGSState:
         value=f0,
         grad=g0,
         aux=aux0,
-        inv_hessian=jnp.eye(n, dtype=dtype),
-        h_scaled=jnp.zeros((), bool),
+        inv_hessian=jnp.eye(n, dtype=dtype) if inv_hessian0 is None else jnp.asarray(inv_hessian0, dtype),
+        h_scaled=jnp.asarray(inv_hessian0_valid, bool) if inv_hessian0 is not None else jnp.zeros((), bool),
         iterations=jnp.zeros((), jnp.int32),
         evaluations=jnp.ones((), jnp.int32),
         status=status,
@@ -335,15 +356,17 @@ def _finish(state: BFGSState, p, ls, settings: BFGSSettings) -> BFGSState:
     k = state.iterations
     k_new = k + moved.astype(jnp.int32)
     gnorm = _inf_norm(g_new)
-    converged = moved & (gnorm <= state.gtol)
+    converged = moved & (gnorm <= _gtol(state.gtol, f_new, settings))
+    stopped = jnp.zeros((), bool)
     if settings.ftol > 0:
         scale = jnp.maximum(jnp.maximum(jnp.abs(state.value), jnp.abs(f_new)), 1.0)
-        converged = converged | (moved & (state.value - f_new <= settings.ftol * scale))
-    failed_status = jnp.where(ls.nonfinite, NONFINITE, LINESEARCH_FAILED)
+        stopped = moved & (state.value - f_new <= settings.ftol * scale)
+    failed_status = jnp.where(ls.nonfinite, NONFINITE, STALLED)
     status = jnp.where(
         ~ls.success,
         failed_status,
-        jnp.where(converged, CONVERGED, jnp.where(k_new >= settings.max_iter, MAX_ITERATIONS, RUNNING)),
+        jnp.where(converged, CONVERGED, jnp.where(stopped, STALLED,
+                                                  jnp.where(k_new >= settings.max_iter, MAX_ITERATIONS, RUNNING))),
     ).astype(jnp.int32)
     # A converged point reached by a failed search still counts as converged.
     status = jnp.where(converged, CONVERGED, status).astype(jnp.int32)
@@ -419,12 +442,13 @@ def _start_search(state: BFGSState, settings: BFGSSettings):
     return state, search, consts
 
 
-def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int) -> _Flat:
+def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int, inv_hessian0=None,
+               inv_hessian0_valid=True) -> _Flat:
     """One evaluation: f(y0) first, then one line-search trial; an iteration ends when its search does."""
     trial = search_trial(fs.search)
     point = jnp.where(fs.started, fs.bfgs.y + trial * fs.consts.p, fs.bfgs.y)
     (f, aux), g = vg(point, args)
-    first = _initial_state(fs.bfgs.y, f, aux, g, settings)
+    first = _initial_state(fs.bfgs.y, f, aux, g, settings, inv_hessian0, inv_hessian0_valid)
     search = search_update(fs.search, fs.consts, trial, f, aux, g, c1=settings.c1, c2=settings.c2)
     ended = search_finished(search, settings.ls_max_iter)
     after = _finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings)
@@ -469,6 +493,8 @@ def minimize(
     settings: BFGSSettings = BFGSSettings(),
     has_aux: bool = False,
     progress_every: int = 0,
+    inv_hessian0: jax.Array | None = None,
+    inv_hessian0_valid: jax.Array | bool = True,
 ) -> BFGSResult:
     """Minimise ``fn(y, args)`` with BFGS (N&W Alg. 6.1) in one ``lax.while_loop``.
 
@@ -493,6 +519,13 @@ def minimize(
         has_aux: whether fn returns ``(value, aux)``.
         progress_every: when > 0, print iteration, value and gradient norm
             every ``progress_every`` iterations via ``jax.debug.callback``.
+        inv_hessian0: (n, n) symmetric positive definite H_0 (a warm start, e.g.
+            the ``inv_hessian`` of a related earlier run), or None for I
+            rescaled by N&W eq. 6.20 after the first step. It is used as
+            given: the first trial step is then alpha = 1.
+        inv_hessian0_valid: () bool (may be traced): whether ``inv_hessian0``
+            is an estimate; if False it must be I and is treated as the
+            unscaled identity (eq. 6.20 and the unit-length first step apply).
 
     Returns:
         :class:`BFGSResult` with the best finite iterate and its status.
@@ -507,7 +540,8 @@ def minimize(
     # The loop's state before any evaluation: shapes from one abstract evaluation.
     (f_s, aux_s), g_s = jax.eval_shape(vg, y0_flat, args)
     zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
-    blank = _initial_state(y0_flat, zeros(f_s), jax.tree_util.tree_map(zeros, aux_s), zeros(g_s), settings)
+    blank = _initial_state(y0_flat, zeros(f_s), jax.tree_util.tree_map(zeros, aux_s), zeros(g_s), settings,
+                           inv_hessian0, inv_hessian0_valid)
     search, consts = search_start(jnp.zeros_like(y0_flat), blank.value, blank.grad, blank.aux, 1.0,
                                   max_step=settings.max_step, active=False)
     fs = _Flat(started=jnp.zeros((), bool), bfgs=blank, search=search, consts=consts)
@@ -515,7 +549,8 @@ def minimize(
     def cond(s: _Flat):
         return (~s.started) | (~terminate(s.bfgs, settings))
 
-    fs = lax.while_loop(cond, lambda s: _flat_step(vg, s, args, settings, progress_every), fs)
+    fs = lax.while_loop(cond, lambda s: _flat_step(vg, s, args, settings, progress_every, inv_hessian0,
+                                                   inv_hessian0_valid), fs)
     state = fs.bfgs
     status = jnp.where(state.status == RUNNING, MAX_ITERATIONS, state.status).astype(jnp.int32)
     return BFGSResult(
@@ -530,4 +565,5 @@ def minimize(
         grad=state.grad,
         alphas=state.alphas,
         slopes=state.slopes,
+        inv_hessian=state.inv_hessian,
     )

@@ -1,24 +1,38 @@
 """The paper's nested optimisation (Figure 3): BFGS inner loop, weight-renewal outer loop.
 
 Inner loop: BFGS (:mod:`jaxpitch.bfgs`) on eq. (4) under fixed weights until it
-converges. Outer loop: restart from the converged motion with the weights
-renewed by the same normalisation rule, until the motion stops changing
-(max |delta theta| < ``outer_tol``) or ``max_outer`` is reached. Both loops are
-``lax.while_loop``s, so :func:`optimize` jits and vmaps over a stacked batch of
-balls (the sweep does this); a member that has converged stops changing.
+reaches a stationary point (relative gradient ``||grad E||_inf / |E|`` below
+``inner.gtol_value`` [1/rad]). Outer loop: restart from that motion with the
+weights renewed by the same normalisation rule, until an inner loop converges
+*and* the motion it returns differs from its start by less than ``outer_tol``
+[rad] (a fixed point of the renewal), or ``max_outer`` is reached.
 
-To keep BFGS well scaled the inner problem minimises E / E(start of the outer
-iteration); this constant factor does not move the minimiser. Every reported
-value is the unscaled E of eq. (4).
+The outer loop is written optimistix-style as pure pieces on an
+:class:`OuterState`: :func:`outer_init`, :func:`outer_step` (a no-op once the
+state is done, so a batch under vmap stops member by member) and
+:func:`outer_terminate`. :func:`optimize` drives them in one
+``lax.while_loop``; the resumable sweep (:mod:`jaxpitch.sweep`) calls the same
+:func:`outer_step` once per outer iteration from Python, so both share one
+convergence test.
+
+Each inner problem minimises E / E(start of the outer iteration) (a constant
+factor that does not move the minimiser) in the B-spline displacement y from the
+current motion. The parameter space is the same in every outer iteration, so
+BFGS starts from the previous inner loop's inverse Hessian, rescaled by the
+ratio of the two scale factors (``warm_start``; N&W 2006 section 6.1 on the
+choice of H_0); the first outer iteration starts from I (N&W eq. 6.20).
+Every reported value is the unscaled E of eq. (4).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxpitch import bfgs
 from jaxpitch.motion import Motion
@@ -26,36 +40,112 @@ from jaxpitch.objective import (
     Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, terms_of_arm,
 )
 
+#: Relative gradient ||grad E||_inf / |E| [1/rad] below which an inner loop has
+#: reached a stationary point (docs/model.md, "Convergence", has the evidence):
+#: moving any one B-spline coefficient by 0.01 rad (0.6 deg) then changes E by
+#: less than 1e-7 of its value to first order, and every run of the default
+#: sweep reaches it before rounding stops the line search (at 1e-7 to 1e-11).
+REL_GRAD_TOL = 1e-6
+#: Outer-loop tolerance on max |delta theta5..11| between the start and the end
+#: of an outer iteration [rad] (0.057 deg).
+OUTER_TOL = 1e-3
+
+
+class Status(enum.IntEnum):
+    """Why a run stopped (:attr:`Result.status`).
+
+    CONVERGED: the last inner loop reached a stationary point and the outer loop
+    a fixed point; MAX_ITERATIONS: a budget ran out first (inner iterations or
+    outer iterations); STALLED: the last inner loop's line search found no
+    acceptable step above the gradient tolerance (not a stationary point);
+    NONFINITE: a non-finite value or gradient (the best finite iterate is kept).
+    """
+
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    STALLED = 2
+    NONFINITE = 3
+
+
+#: Status of a member that is still iterating (never in a :class:`Result`).
+RUNNING = -1
+STATUS_NAMES = {RUNNING: "running", **{int(s): s.name.lower() for s in Status}}
+
+
+def status_name(code) -> str:
+    """The name of a status code (``"converged"``, ...)."""
+    return STATUS_NAMES.get(int(code), f"unknown({int(code)})")
+
 
 @dataclasses.dataclass(frozen=True)
 class OptimizeConfig:
     """Settings of the nested optimisation (static, hashable).
 
-    objective: the objective's settings; inner: BFGS settings of the inner loop;
-    max_outer: outer iterations (weight renewals) at most; outer_tol: the motion
-    has stopped changing when max |delta theta5..11| < outer_tol [rad];
+    objective: the objective's settings; inner: BFGS settings of the inner loop
+    (the default converges on the relative gradient alone); max_outer: outer
+    iterations (weight renewals) at most; outer_tol: the motion has stopped
+    changing when max |delta theta5..11| < outer_tol [rad]; warm_start: begin
+    each inner loop after the first from the previous one's inverse Hessian;
     progress_every: when > 0, the inner BFGS prints iteration, value and
     gradient norm every so many iterations (a host callback; off by default).
     """
 
     objective: ObjectiveSettings = ObjectiveSettings()
-    inner: bfgs.BFGSSettings = bfgs.BFGSSettings(max_iter=150, gtol=0.0, gtol_rel=1e-5, ftol=1e-10)
-    max_outer: int = 4
-    outer_tol: float = 1e-3
+    inner: bfgs.BFGSSettings = bfgs.BFGSSettings(max_iter=3000, gtol=0.0, gtol_value=REL_GRAD_TOL)
+    max_outer: int = 12
+    outer_tol: float = OUTER_TOL
+    warm_start: bool = True
     progress_every: int = 0
+
+    def __post_init__(self):
+        if self.max_outer < 1 or self.inner.max_iter < 1:
+            raise ValueError(f"max_outer and inner.max_iter must be >= 1, got {self.max_outer}, {self.inner.max_iter}")
+        if not self.outer_tol > 0:
+            raise ValueError(f"outer_tol: expected a positive angle [rad], got {self.outer_tol}")
+
+
+class OuterState(NamedTuple):
+    """State of the outer loop for one ball (a leading ball axis under vmap).
+
+    k: outer iterations done (); q: current motion = the best finite iterate
+    [m, rad] (N, 12); value: E there under ``weights`` (); aux: its terms
+    (:class:`jaxpitch.objective.Aux`); weights: W0..W4 of the last inner loop
+    (5,); inv_hessian: the last inner loop's inverse Hessian (n, n); scale: that
+    loop's E at its start (its objective was E / scale) (); status: RUNNING or a
+    :class:`Status` (); per outer iteration (max_outer,), -1 / NaN where not run:
+    inner_status, iterations, evaluations, grad_norm (relative gradient at the
+    inner loop's end [1/rad]), change (max |delta theta| [rad]); history: E per
+    inner iteration (max_outer, max_iter + 1); weight_history: (max_outer, 5).
+    """
+
+    k: jax.Array
+    q: jax.Array
+    value: jax.Array
+    aux: Aux
+    weights: jax.Array
+    inv_hessian: jax.Array
+    scale: jax.Array
+    status: jax.Array
+    inner_status: jax.Array
+    iterations: jax.Array
+    evaluations: jax.Array
+    grad_norm: jax.Array
+    change: jax.Array
+    history: jax.Array
+    weight_history: jax.Array
 
 
 class Result(NamedTuple):
     """The outcome of :func:`optimize` for one ball (leading ball axis under vmap).
 
-    q: converged motion [m, rad] (N, 12); value: final E; aux: its terms
-    (:class:`jaxpitch.objective.Aux`); weights: final W0..W4 (5,);
-    status: inner BFGS status of the last outer iteration (bfgs.STATUS_NAMES);
-    converged: the outer loop met outer_tol; outer_iterations; iterations and
-    evaluations: totals over all inner loops; history: E per inner iteration
-    per outer iteration (max_outer, max_iter + 1), NaN where not run;
-    weight_history: (max_outer, 5), NaN where not run; change: max |delta theta|
-    per outer iteration [rad] (max_outer,).
+    q: the returned motion (the best finite iterate) [m, rad] (N, 12); value: E
+    of eq. (4) there, under ``weights`` (); aux: its terms; weights: W0..W4 of
+    the last inner loop (5,); status: a :class:`Status` (); converged: status ==
+    CONVERGED (); grad_norm: final relative gradient ||grad E||_inf / |E|
+    [1/rad] (); outer_iterations (); per outer iteration (max_outer,), -1 / NaN
+    where not run: inner_status, iterations, evaluations, grad_norms, change
+    [rad]; history: E per inner iteration (max_outer, max_iter + 1);
+    weight_history (max_outer, 5).
     """
 
     q: jax.Array
@@ -64,12 +154,15 @@ class Result(NamedTuple):
     weights: jax.Array
     status: jax.Array
     converged: jax.Array
+    grad_norm: jax.Array
     outer_iterations: jax.Array
+    inner_status: jax.Array
     iterations: jax.Array
     evaluations: jax.Array
+    grad_norms: jax.Array
+    change: jax.Array
     history: jax.Array
     weight_history: jax.Array
-    change: jax.Array
 
 
 def _scaled(y, args_scale):
@@ -78,49 +171,92 @@ def _scaled(y, args_scale):
     return e / scale, aux
 
 
-class OuterStep(NamedTuple):
-    """One outer iteration: weights renewed at q, then one converged inner loop.
+def outer_init(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfig()) -> OuterState:
+    """The outer loop's state before its first iteration (no evaluation of E).
 
-    q: the new motion [m, rad] (N, 12); value, aux: E and its terms there;
-    weights: the renewed W0..W4 (5,); status, iterations, evaluations: of the
-    inner BFGS; history: E per inner iteration (max_iter + 1,); change: max
-    |delta theta| of the step [rad].
+    Args: arm; motion: the initial motion (N samples); ball; config.
     """
+    dtype = motion.q.dtype
+    n_outer, n_hist = config.max_outer, config.inner.max_iter + 1
+    n = n_params(config.objective, motion.t.shape[0])
+    aux_shape = jax.eval_shape(lambda: objective(jnp.zeros(n, dtype), make_args(arm, ball, motion, config.objective,
+                                                                                  jnp.ones(N_TERMS, dtype)))[1])
+    nan = lambda *s: jnp.full(s, jnp.nan, dtype)  # noqa: E731
+    minus1 = lambda *s: jnp.full(s, -1, jnp.int32)  # noqa: E731
+    return OuterState(
+        k=jnp.zeros((), jnp.int32), q=motion.q, value=nan(), aux=jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape),
+        weights=jnp.ones(N_TERMS, dtype), inv_hessian=jnp.eye(n, dtype=dtype), scale=jnp.ones((), dtype),
+        status=jnp.asarray(RUNNING, jnp.int32), inner_status=minus1(n_outer), iterations=minus1(n_outer),
+        evaluations=minus1(n_outer), grad_norm=nan(n_outer), change=nan(n_outer), history=nan(n_outer, n_hist),
+        weight_history=nan(n_outer, N_TERMS),
+    )
 
-    q: jax.Array
-    value: jax.Array
-    aux: Aux
-    weights: jax.Array
-    status: jax.Array
-    iterations: jax.Array
-    evaluations: jax.Array
-    history: jax.Array
-    change: jax.Array
+
+def outer_terminate(state: OuterState, config: OptimizeConfig = OptimizeConfig()) -> jax.Array:
+    """Whether the outer loop has stopped (() bool; per member under vmap)."""
+    del config
+    return state.status != RUNNING
 
 
-def outer_step(arm, t, q, ball, config: OptimizeConfig = OptimizeConfig()) -> OuterStep:
-    """Renew the weights at the motion (t, q) and run the inner BFGS loop to convergence.
+def outer_step(arm, t, ball, state: OuterState, config: OptimizeConfig = OptimizeConfig()) -> OuterState:
+    """One outer iteration: renew the weights at ``state.q`` and run the inner BFGS loop.
 
-    Args: arm; t: grid [s] (N,); q: current motion [m, rad] (N, 12); ball; config.
-    The building block of :func:`optimize` and of the resumable sweep
-    (:mod:`jaxpitch.sweep`), which calls it once per outer iteration.
+    A no-op for a state that has terminated (per member, with ``jnp.where``), so
+    a batch stops changing member by member.
+
+    Args: arm; t: grid [s] (N,); ball; state: :class:`OuterState`; config.
+    Returns: the next :class:`OuterState`; its status is CONVERGED when the
+    inner loop converged and moved the motion by less than ``outer_tol``;
+    NONFINITE, or MAX_ITERATIONS / STALLED (from the inner loop's status) when
+    this was the last allowed outer iteration; else RUNNING.
     """
     s = config.objective
-    start = Motion(t=t, q=q)
-    args = make_args(arm, ball, start, s, weights=jnp.ones(N_TERMS, q.dtype))
+    q, k = state.q, state.k
+    args = make_args(arm, ball, Motion(t=t, q=q), s, weights=jnp.ones(N_TERMS, q.dtype))
     # The terms at y = 0 give both the renewed weights and E(0) = sum W_k J_k:
-    # no separate objective evaluation (each one is another copy of the
-    # dynamics for XLA to compile).
-    vals = terms_of_arm(arm, ball, args.trunk, t, args.arm0).values
+    # no separate objective evaluation.
+    vals = terms_of_arm(arm, ball, args.trunk, t, args.arm0, s).values
     w = normalise_weights(vals, t[-1] - t[0], s)
     args = dataclasses.replace(args, weights=w)
     e0 = jnp.sum(w * vals)
-    y0 = jnp.zeros(n_params(args), q.dtype)
-    res = bfgs.minimize(_scaled, y0, (args, e0), config.inner, has_aux=True, progress_every=config.progress_every)
+    n = n_params(args)
+    warm = (k > 0) & config.warm_start & jnp.all(jnp.isfinite(state.inv_hessian))
+    ratio = jnp.where(warm, e0 / state.scale, 1.0)  # H of E/e0 = (e0 / scale) H of E/scale
+    h0 = jnp.where(warm, state.inv_hessian * ratio, jnp.eye(n, dtype=q.dtype))
+    res = bfgs.minimize(_scaled, jnp.zeros(n, q.dtype), (args, e0), config.inner, has_aux=True,
+                        progress_every=config.progress_every, inv_hessian0=h0, inv_hessian0_valid=warm)
     new_q = motion_from_y(res.y, args).q
-    value, aux = res.value * e0, res.aux  # the best iterate's E (unscaled) and terms, as BFGS kept them
-    return OuterStep(q=new_q, value=value, aux=aux, weights=w, status=res.status, iterations=res.iterations,
-                     evaluations=res.evaluations, history=res.history * e0, change=jnp.max(jnp.abs(new_q - q)))
+    change = jnp.max(jnp.abs(new_q - q))
+    rel_grad = res.grad_norm / jnp.where(res.value != 0, jnp.abs(res.value), 1.0)
+    inner = jnp.asarray(res.status, jnp.int32)  # bfgs codes: same numbers as Status
+    last = k + 1 >= config.max_outer
+    converged = (inner == Status.CONVERGED) & (change < config.outer_tol)
+    fail = jnp.where(inner == Status.CONVERGED, Status.MAX_ITERATIONS, inner)
+    status = jnp.where(converged, Status.CONVERGED,
+                       jnp.where(inner == Status.NONFINITE, Status.NONFINITE, jnp.where(last, fail, RUNNING)))
+    new = OuterState(
+        k=k + 1, q=new_q, value=res.value * e0, aux=res.aux, weights=w, inv_hessian=res.inv_hessian, scale=e0,
+        status=status.astype(jnp.int32), inner_status=state.inner_status.at[k].set(inner),
+        iterations=state.iterations.at[k].set(res.iterations), evaluations=state.evaluations.at[k].set(res.evaluations),
+        grad_norm=state.grad_norm.at[k].set(rel_grad), change=state.change.at[k].set(change),
+        history=state.history.at[k].set(res.history * e0), weight_history=state.weight_history.at[k].set(w),
+    )
+    done = outer_terminate(state, config)
+    return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
+
+
+def result(state: OuterState) -> Result:
+    """The :class:`Result` of a terminated :class:`OuterState` (a still-running state reads MAX_ITERATIONS)."""
+    status = jnp.where(state.status == RUNNING, Status.MAX_ITERATIONS, state.status).astype(jnp.int32)
+    last = jnp.maximum(state.k - 1, 0)
+    return Result(
+        q=state.q, value=state.value, aux=state.aux, weights=state.weights, status=status,
+        converged=status == Status.CONVERGED,
+        grad_norm=jnp.take_along_axis(state.grad_norm, last[..., None], axis=-1)[..., 0],
+        outer_iterations=state.k, inner_status=state.inner_status, iterations=state.iterations,
+        evaluations=state.evaluations, grad_norms=state.grad_norm, change=state.change, history=state.history,
+        weight_history=state.weight_history,
+    )
 
 
 def optimize(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfig()) -> Result:
@@ -133,32 +269,99 @@ def optimize(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfig(
     Returns:
       :class:`Result`. Failures are status codes, never exceptions.
     """
-    n_outer, n_hist = config.max_outer, config.inner.max_iter + 1
-    dtype = motion.q.dtype
+    state = jax.lax.while_loop(lambda s: ~outer_terminate(s, config),
+                               lambda s: outer_step(arm, motion.t, ball, s, config),
+                               outer_init(arm, motion, ball, config))
+    return result(state)
 
-    def outer_body(state):
-        k, q, _, _, _, iters, evals, hist, whist, change, _ = state
-        st = outer_step(arm, motion.t, q, ball, config)
-        return (
-            k + 1, st.q, st.value, st.aux, st.weights, iters + st.iterations, evals + st.evaluations,
-            hist.at[k].set(st.history), whist.at[k].set(st.weights), change.at[k].set(st.change), st.status,
-        )
 
-    def outer_cond(state):
-        k, change = state[0], state[9]
-        moved = jnp.where(k > 0, change[jnp.maximum(k - 1, 0)] >= config.outer_tol, True)
-        return (k < n_outer) & moved
+class StationarityCheck(NamedTuple):
+    """Autodiff gradient against central finite differences at a returned motion (:func:`check_stationary`).
 
-    shapes = jax.eval_shape(lambda: outer_step(arm, motion.t, motion.q, ball, config))
-    aux0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes.aux)
-    init = (
-        jnp.asarray(0), motion.q, jnp.asarray(jnp.nan, dtype), aux0, jnp.ones(N_TERMS, dtype),
-        jnp.asarray(0), jnp.asarray(0), jnp.full((n_outer, n_hist), jnp.nan, dtype),
-        jnp.full((n_outer, N_TERMS), jnp.nan, dtype), jnp.full((n_outer,), jnp.nan, dtype),
-        jnp.asarray(bfgs.RUNNING, shapes.status.dtype),
-    )
-    k, q, value, aux, w, iters, evals, hist, whist, change, status = jax.lax.while_loop(outer_cond, outer_body, init)
-    converged = change[jnp.maximum(k - 1, 0)] < config.outer_tol
-    return Result(q=q, value=value, aux=aux, weights=w, status=status, converged=converged,
-                  outer_iterations=k, iterations=iters, evaluations=evals, history=hist,
-                  weight_history=whist, change=change)
+    value: E there (); rel_grad: ||grad E||_inf / |E| by autodiff [1/rad] ();
+    slope_ad, slope_fd: dE/ds / |E| along each direction by autodiff and by
+    Richardson-extrapolated central differences [1/rad] (n_dir,); fd_error:
+    max |slope_ad - slope_fd| [1/rad] (); one_sided_error: (n_dir, 2, 2) the
+    errors |forward or backward difference - slope_ad| / |E| at steps h and
+    h/10 (axis 1: forward, backward; axis 2: h, h/10), which shrink ~10x for a
+    C1 objective and stay put at a kink; directions: the first is the unit
+    gradient, the others random unit vectors.
+    """
+
+    value: jax.Array
+    rel_grad: jax.Array
+    slope_ad: jax.Array
+    slope_fd: jax.Array
+    fd_error: jax.Array
+    one_sided_error: jax.Array
+
+
+#: Step of the central differences in check_stationary [rad along a unit direction].
+FD_STEP = 1e-4
+
+
+def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSettings = ObjectiveSettings(),
+                     n_random: int = 2, seed: int = 0, step: float = FD_STEP) -> StationarityCheck:
+    """Check a returned motion is a stationary point of eq. (4): autodiff and finite differences agree.
+
+    E is evaluated with the given weights around ``motion`` (y = 0); along the
+    unit gradient and ``n_random`` random unit directions, dE/ds by autodiff is
+    compared with (4 D(h/2) - D(h)) / 3, D(h) = (E(h) - E(-h)) / (2 h), h = step.
+    A motion is verified stationary when rel_grad is below the tolerance and
+    fd_error is small beside it (both relative to |E|).
+
+    Args: arm; motion: the returned motion; ball; weights: W0..W4 (5,) of its
+    inner loop; settings; n_random; seed; step [rad].
+    """
+    args = make_args(arm, ball, motion, settings, weights=weights)
+    n = n_params(args)
+    e = lambda y: objective(y, args)[0]  # noqa: E731
+    y0 = jnp.zeros(n, motion.q.dtype)
+    value, g = jax.value_and_grad(e)(y0)
+    rnd = jax.random.normal(jax.random.PRNGKey(seed), (n_random, n), motion.q.dtype)
+    dirs = jnp.concatenate([g[None] / jnp.maximum(jnp.linalg.norm(g), 1e-300), rnd], axis=0)
+    dirs = dirs / jnp.linalg.norm(dirs, axis=1, keepdims=True)
+    scale = jnp.abs(value)
+
+    def fd(d):
+        hs = jnp.asarray([step, step / 2, step / 10], value.dtype)
+        plus = jax.lax.map(lambda h: e(h * d), hs)
+        minus = jax.lax.map(lambda h: e(-h * d), hs)
+        cd = (plus - minus) / (2 * hs)
+        one_sided = jnp.stack([(plus - value) / hs, (value - minus) / hs])[:, jnp.asarray([0, 2])]
+        return (4 * cd[1] - cd[0]) / 3, one_sided
+
+    slope_fd, one_sided = jax.lax.map(fd, dirs)
+    slope_ad = dirs @ g / scale
+    slope_fd = slope_fd / scale
+    return StationarityCheck(value=value, rel_grad=jnp.max(jnp.abs(g)) / scale, slope_ad=slope_ad, slope_fd=slope_fd,
+                             fd_error=jnp.max(jnp.abs(slope_ad - slope_fd)),
+                             one_sided_error=jnp.abs(one_sided / scale - slope_ad[:, None, None]))
+
+
+def state_to_arrays(state: OuterState) -> dict:
+    """An OuterState (batched or not) as a flat dict of numpy arrays (for checkpoints)."""
+    d = {}
+    for name, val in state._asdict().items():
+        if name == "aux":
+            for an, av in val._asdict().items():
+                d[f"aux.{an}"] = np.asarray(av)
+        else:
+            d[name] = np.asarray(val)
+    return d
+
+
+def state_from_arrays(d, like: OuterState) -> OuterState:
+    """The inverse of :func:`state_to_arrays`, checked against the shapes and dtypes of ``like``.
+
+    Raises ValueError naming the first field that is missing or of the wrong shape.
+    """
+    flat = state_to_arrays(like)
+    for k, ref in flat.items():
+        if k not in d:
+            raise ValueError(f"field {k!r} missing")
+        if np.shape(d[k]) != ref.shape:
+            raise ValueError(f"field {k!r}: expected shape {ref.shape}, got {np.shape(d[k])}")
+    aux = like.aux._make(jnp.asarray(d[f"aux.{an}"], dtype=getattr(like.aux, an).dtype) for an in like.aux._fields)
+    fields = {n: (aux if n == "aux" else jnp.asarray(d[n], dtype=getattr(like, n).dtype)) for n in like._fields}
+    return OuterState(**fields)

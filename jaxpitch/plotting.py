@@ -262,7 +262,7 @@ def _equal_limits(ax, pts, margin=0.05):
 
 
 def plot_stick_figures(positions, n_instants=12, window=None, t=None, elev=12.0, azim=-140.0,
-                       title="Converged pitching motion"):
+                       title="Optimised pitching motion"):
     """Figure 4: 3-D stick figures (hip-shoulder-elbow-wrist-hand end) with the hand trajectory.
 
     One subplot per ball; the stick figures at ``n_instants`` evenly spaced

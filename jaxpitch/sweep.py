@@ -1,23 +1,25 @@
-"""The ball sweep: one compiled program per outer iteration for all balls, resumable.
+"""The ball sweep: one compiled outer iteration for all balls, driven from Python, resumable.
 
-The outer loop of Figure 3 runs here in Python, one jitted
-:func:`jaxpitch.optimize.outer_step` per outer iteration over all balls at once,
-so that progress can be shown and a checkpoint written after each one: an
-interrupted sweep resumes from its last finished outer iteration. Inside each
-step everything (inner BFGS, line search, dynamics) is one compiled program.
+The outer loop of Figure 3 runs here in Python: each pass calls the jitted
+:func:`jaxpitch.optimize.outer_step` on the stacked :class:`~jaxpitch.optimize.OuterState`
+of all balls (the same pure step :func:`jaxpitch.optimize.optimize` drives in a
+``lax.while_loop``, so both share one convergence test; members that have
+terminated are left unchanged by it), so that progress can be shown and a
+checkpoint written after each one: an interrupted sweep resumes from its last
+finished outer iteration. Inside each pass everything (inner BFGS, line search,
+dynamics) is one compiled program.
 
 Inside that program the balls go through ``lax.map`` in groups of ``batch``
 that are vmapped together. On 2 CPU cores ``batch=1`` (one ball after another)
-and ``batch=8`` run the 8-ball sweep equally fast (7.5 s each; a vmapped
-evaluation costs about as much per ball as a single one), and ``batch=1``
-compiles the smaller program, so it is the default (benchmarks/README.md,
-findings 6-7). On an accelerator, where a batch costs little more than one
-ball, ``batch=len(balls)`` vmaps them all.
+is as fast as vmapping and compiles the smaller program, so it is the default
+(benchmarks/README.md). On an accelerator, where a batch costs little more than
+one ball, ``batch=len(balls)`` vmaps them all.
 File I/O only through :mod:`jaxpitch.files`; never imported by the core.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 
@@ -25,11 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpitch import bfgs
 from jaxpitch.balls import stack_balls
 from jaxpitch.files import atomic_save_npz
 from jaxpitch.motion import Motion
-from jaxpitch.optimize import OptimizeConfig, outer_step
+from jaxpitch.optimize import (
+    RUNNING, OptimizeConfig, outer_init, outer_step, result, state_from_arrays, state_to_arrays, status_name,
+)
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -45,9 +48,37 @@ def fingerprint(names, motion: Motion, config: OptimizeConfig, balls) -> str:
     return h.hexdigest()[:16]
 
 
+def _load_checkpoint(path, key, like, progress):
+    """The stacked OuterState saved at ``path`` if it is for these inputs, else None."""
+    try:
+        with np.load(path) as f:
+            d = {k: f[k] for k in f.files}
+    except Exception as e:  # noqa: BLE001 - any unreadable file is reported by name
+        raise ValueError(f"checkpoint {path} cannot be read ({type(e).__name__}: {e}); "
+                         "move it away or run without --resume") from None
+    if str(d.get("fingerprint", "")) != key:
+        if progress:
+            progress(f"checkpoint {path} is for other inputs; starting afresh")
+        return None
+    try:
+        state = state_from_arrays(d, like)
+    except ValueError as e:
+        raise ValueError(f"checkpoint {path}: {e}; move it away or run without --resume") from None
+    if progress:
+        progress(f"resuming from {path}: {int(np.max(np.asarray(state.k)))} outer iteration(s) done")
+    return state
+
+
+@functools.partial(jax.jit, static_argnames=("config", "batch"))
+def _sweep_step(arm, t, state, balls, *, config: OptimizeConfig, batch: int):
+    """One outer iteration for every ball: ``lax.map`` over groups of ``batch`` vmapped balls (one compile per settings)."""
+    one = lambda sb: outer_step(arm, t, sb[1], sb[0], config)  # noqa: E731
+    return jax.lax.map(one, (state, balls), batch_size=batch if batch > 1 else None)
+
+
 def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = OptimizeConfig(), *,
               out_dir=None, resume: bool = False, progress=print, batch: int = 1) -> dict:
-    """Optimise ``motion`` for every ball of ``balls`` together; returns numpy arrays per ball.
+    """Optimise ``motion`` for every ball of ``balls``; returns numpy arrays per ball.
 
     Args:
       arm: the model; motion: the shared initial motion; balls: dict name -> Ball.
@@ -57,69 +88,43 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
       resume: continue from ``out_dir/checkpoint.npz`` if it matches these inputs.
       progress: callable taking one line of text per outer iteration, or None.
       batch: balls vmapped together (>= 1); groups run one after another
-        (``lax.map``). Results do not depend on it beyond rounding.
+        (``lax.map``). Results agree to rounding and the convergence tolerance.
     Returns:
-      dict with ``names`` and, leading axis = ball: ``q`` (B, N, 12), ``value``,
-      ``terms``, ``weighted``, ``weights``, ``release_index``, ``release_speed``,
-      ``peak_torque`` (B, 7), ``status``, ``converged``, ``outer_iterations``,
-      ``iterations``, ``evaluations``, ``history`` (B, max_outer, max_iter + 1),
-      ``weight_history`` (B, max_outer, 5), ``change`` (B, max_outer).
+      dict with ``names`` and, leading axis = ball, the fields of
+      :class:`jaxpitch.optimize.Result`: ``q`` (B, N, 12), ``value``, ``weights``,
+      ``status``, ``converged``, ``grad_norm``, ``outer_iterations``,
+      ``inner_status``, ``iterations``, ``evaluations``, ``grad_norms``, ``change``
+      (B, max_outer), ``history`` (B, max_outer, max_iter + 1), ``weight_history``;
+      and from the terms: ``terms``, ``weighted``, ``release_index``,
+      ``release_speed``, ``release_time``, ``peak_torque`` (B, 7).
     """
-    if not (isinstance(batch, int) and batch >= 1):
+    if not (isinstance(batch, int) and not isinstance(batch, bool) and batch >= 1):
         raise ValueError(f"batch: expected an integer >= 1 (balls vmapped together), got {batch!r}")
     names = list(balls)
     stacked = stack_balls([balls[n] for n in names])
-    n_b, n_outer, n_hist = len(names), config.max_outer, config.inner.max_iter + 1
+    n_b = len(names)
     key = fingerprint(names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
-    st = None
+    state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
     if resume and path is not None and os.path.exists(path):
-        with np.load(path) as f:
-            if str(f["fingerprint"]) == key:
-                st = {k: f[k] for k in f.files}
-                if progress:
-                    progress(f"resuming from {path}: {int(st['k'])} outer iteration(s) done")
-            elif progress:
-                progress(f"checkpoint {path} is for other inputs; starting afresh")
-    if st is None:
-        nan = np.nan
-        st = dict(
-            k=np.asarray(0), q=np.repeat(np.asarray(motion.q)[None], n_b, 0), converged=np.zeros(n_b, bool),
-            value=np.full(n_b, nan), terms=np.full((n_b, 5), nan), weighted=np.full((n_b, 5), nan),
-            weights=np.full((n_b, 5), nan), release_index=np.zeros(n_b, int), release_speed=np.full(n_b, nan),
-            peak_torque=np.full((n_b, 7), nan), status=np.full(n_b, bfgs.RUNNING), outer_iterations=np.zeros(n_b, int),
-            iterations=np.zeros(n_b, int), evaluations=np.zeros(n_b, int),
-            history=np.full((n_b, n_outer, n_hist), nan), weight_history=np.full((n_b, n_outer, 5), nan),
-            change=np.full((n_b, n_outer), nan),
-        )
-    t = motion.t
-    one = lambda qb: outer_step(arm, t, qb[0], qb[1], config)  # noqa: E731
-    step = jax.jit(lambda qs, bs: jax.lax.map(one, (qs, bs), batch_size=batch if batch > 1 else None))
-    while int(st["k"]) < n_outer and not st["converged"].all():
-        k = int(st["k"])
-        res = jax.device_get(step(jnp.asarray(st["q"]), stacked))
-        live = ~st["converged"]  # members that converged earlier stop changing
-        sel = lambda new, old: np.where(live.reshape((-1,) + (1,) * (np.ndim(old) - 1)), new, old)  # noqa: E731
-        st["q"] = sel(res.q, st["q"])
-        for name, val in (("value", res.value), ("terms", res.aux.terms), ("weighted", res.aux.weighted),
-                          ("weights", res.weights), ("release_index", res.aux.release_index),
-                          ("release_speed", res.aux.release_speed), ("peak_torque", res.aux.peak_torque),
-                          ("status", res.status)):
-            st[name] = sel(np.asarray(val), st[name])
-        st["iterations"] = st["iterations"] + np.where(live, res.iterations, 0)
-        st["evaluations"] = st["evaluations"] + np.where(live, res.evaluations, 0)
-        st["outer_iterations"] = st["outer_iterations"] + live.astype(int)
-        st["history"][live, k] = res.history[live]
-        st["weight_history"][live, k] = res.weights[live]
-        st["change"][live, k] = res.change[live]
-        st["converged"] = st["converged"] | (live & (res.change < config.outer_tol))
-        st["k"] = np.asarray(k + 1)
+        state = _load_checkpoint(path, key, state, progress) or state
+    while bool(np.any(np.asarray(state.status) == RUNNING)):
+        state = _sweep_step(arm, motion.t, state, stacked, config=config, batch=batch)
+        host = jax.device_get(state)
         if path is not None:
-            atomic_save_npz(path, fingerprint=np.asarray(key), **st)
+            atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
         if progress:
-            vals = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, st["value"]))
-            progress(f"outer {k + 1}/{n_outer}: {int(st['converged'].sum())}/{n_b} balls converged; "
-                     f"inner iterations {int(res.iterations[live].sum()) if live.any() else 0}; E: {vals}")
-    out = {k: v for k, v in st.items() if k != "k"}
+            k = int(np.max(host.k))
+            st = [status_name(s) for s in host.status]
+            done = sum(s != "running" for s in st)
+            conv = sum(s == "converged" for s in st)
+            last = [int(kk) - 1 for kk in host.k]
+            per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
+                            f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
+            progress(f"outer {k}/{config.max_outer}: {done}/{n_b} done ({conv} converged); {per}")
+    res = jax.device_get(jax.vmap(result)(state))
+    out = {k: np.asarray(v) for k, v in res._asdict().items() if k != "aux"}
+    for k, v in res.aux._asdict().items():
+        out[k] = np.asarray(v)
     out["names"] = names
     return out

@@ -292,11 +292,13 @@ def test_unbounded_problem_reports_linesearch_failure():
     assert int(res.evaluations) == 1 + SETTINGS.ls_max_iter
 
 
-def test_ftol_stops_early():
+def test_ftol_stops_early_and_is_not_called_converged():
+    """The relative-decrease test stops the run as STALLED: stopping to change is no stationary point."""
     full, _ = solved("rosen2")
     settings = BFGSSettings(gtol=GTOL, ftol=1e-6)
     res = jax.jit(lambda y: minimize(rosen, y, None, settings))(jnp.array([-1.2, 1.0]))
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == bfgs.STALLED and STATUS_NAMES[int(res.status)] == "stalled"
+    assert float(res.grad_norm) > GTOL
     assert int(res.iterations) < int(full.iterations)
     k = int(res.iterations)
     f_k, f_prev = float(res.history[k]), float(res.history[k - 1])
@@ -338,3 +340,34 @@ def test_minimize_takes_the_iterations_of_init_and_step(name):
     # between batched and unbatched kernels, so the vmap tolerances apply.
     np.testing.assert_allclose(np.asarray(ours.y), np.asarray(ref.y), rtol=VMAP_RTOL, atol=VMAP_RTOL)
     np.testing.assert_allclose(np.asarray(ours.history), np.asarray(ref.history), rtol=0, atol=VMAP_HIST_ATOL)
+
+
+def test_relative_gradient_tolerance():
+    """gtol_value: converged when ||g||_inf <= gtol_value |f|, and only then."""
+    settings = BFGSSettings(gtol=0.0, gtol_value=1e-8, max_iter=500)
+    shifted = lambda y, a: rosen(y, a) + 2.0  # noqa: E731  (f* = 2, so the test is relative to 2)
+    res = jax.jit(lambda y: minimize(shifted, y, None, settings))(jnp.array([-1.2, 1.0]))
+    assert int(res.status) == CONVERGED
+    assert float(res.grad_norm) <= 1e-8 * abs(float(res.value))
+    looser = jax.jit(lambda y: minimize(shifted, y, None, BFGSSettings(gtol=0.0, gtol_value=1e-4, max_iter=500)))(
+        jnp.array([-1.2, 1.0]))
+    assert int(looser.iterations) < int(res.iterations)  # the tolerance is what stopped it
+    assert float(looser.grad_norm) > 1e-8 * abs(float(looser.value))
+
+
+def test_warm_start_from_an_inverse_hessian():
+    """Starting from the inverse Hessian of a solved neighbour takes fewer iterations to the same minimum."""
+    settings = BFGSSettings(gtol=1e-10, max_iter=500)
+    fn, y0, args, _ = PROBLEMS["rosen20"]
+    cold = jax.jit(lambda y: minimize(fn, y, args, settings))(jnp.asarray(y0))
+    start = jnp.asarray(cold.y) + 1e-3  # a nearby start, as in the next outer iteration
+    again = jax.jit(lambda y: minimize(fn, y, args, settings))(start)
+    warm = jax.jit(lambda y, h: minimize(fn, y, args, settings, inv_hessian0=h))(start, cold.inv_hessian)
+    assert int(warm.status) == CONVERGED == int(again.status)
+    assert int(warm.iterations) < int(again.iterations)
+    np.testing.assert_allclose(np.asarray(warm.y), np.asarray(cold.y), atol=1e-6)
+    # an identity marked as no estimate is the cold start exactly
+    flag = jax.jit(lambda y: minimize(fn, y, args, settings, inv_hessian0=jnp.eye(y.shape[0]),
+                                      inv_hessian0_valid=False))(start)
+    assert int(flag.iterations) == int(again.iterations)
+    np.testing.assert_array_equal(np.asarray(flag.y), np.asarray(again.y))

@@ -1,35 +1,67 @@
-"""The nested optimisation on the real objective (default motion, Table 2 balls)."""
+"""The nested optimisation on the real objective: convergence to verified stationary points, statuses, pieces."""
+
+import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxpitch import bfgs, presets
-from jaxpitch.balls import BALLS
+from jaxpitch.balls import BALLS, stack_balls
 from jaxpitch.model import default_arm
 from jaxpitch.motion import Motion, default_motion
-from jaxpitch.objective import terms
-from jaxpitch.optimize import OptimizeConfig, optimize
+from jaxpitch.objective import ObjectiveSettings, terms
+from jaxpitch.optimize import (
+    RUNNING, OptimizeConfig, Status, check_stationary, optimize, outer_init, outer_step, outer_terminate, result,
+    state_from_arrays, state_to_arrays, status_name,
+)
 
-REDUCTION = 0.4  # the first inner loop must cut E to below 40 % of its start
-SPEED_MIN = 34.5  # [m/s] issue 4: release speed ends at or above 34.5 m/s
+SPEED_MIN = 34.5  # [m/s] the release speed ends at or above 34.5 m/s (the 35 m/s penalty is soft)
 NEAR = 1.10  # torques end within 10 % of (or under) their thresholds
 FRESH_RTOL = 1e-9  # E kept by the optimiser vs E recomputed from the motion
+FD_AGREE = 0.1  # finite-difference slopes agree with autodiff to 10 % of the relative gradient
+VMAP_ATOL = 1e-4  # [rad] one optimum reached vmapped and alone (different rounding, the same tolerances)
 
-CONFIG = OptimizeConfig(inner=bfgs.BFGSSettings(max_iter=60, gtol=0.0, gtol_rel=1e-5, ftol=1e-10), max_outer=2)
+#: Small enough for CI, large enough to converge: 6 B-splines per joint.
+CONFIG = OptimizeConfig(objective=ObjectiveSettings(n_basis=6),
+                        inner=bfgs.BFGSSettings(max_iter=1500, gtol=0.0, gtol_value=1e-6), max_outer=12)
 
 
 @pytest.fixture(scope="module")
-def baseball_result():
-    arm, m = default_arm(), default_motion()
+def setup():
+    return default_arm(), default_motion()
+
+
+@pytest.fixture(scope="module")
+def baseball_result(setup):
+    arm, m = setup
     return jax.jit(lambda b: optimize(arm, m, b, CONFIG))(BALLS["baseball"])
+
+
+def test_converges_to_a_verified_stationary_point(setup, baseball_result):
+    arm, m = setup
+    r = baseball_result
+    assert status_name(r.status) == "converged" and bool(r.converged)
+    k = int(r.outer_iterations)
+    assert int(r.inner_status[k - 1]) == Status.CONVERGED  # the last inner loop reached the gradient tolerance
+    assert float(r.change[k - 1]) < CONFIG.outer_tol  # and the outer loop a fixed point
+    assert float(r.grad_norm) <= CONFIG.inner.gtol_value
+    # the stationary point is real: finite differences of E (eq. 4 afresh, at the returned motion) agree
+    chk = jax.jit(lambda q, w: check_stationary(arm, Motion(t=m.t, q=q), BALLS["baseball"], w, CONFIG.objective))(
+        r.q, r.weights)
+    assert float(chk.rel_grad) <= CONFIG.inner.gtol_value * 1.0001
+    assert float(chk.fd_error) <= FD_AGREE * CONFIG.inner.gtol_value
+    assert float(chk.slope_fd[0]) > 0  # along the gradient E rises, by finite differences too
+    err = np.asarray(chk.one_sided_error)  # (direction, forward/backward, h/(h/10)): no kink there
+    assert np.all(err[..., 1] <= 0.3 * err[..., 0] + 1e-7), err
 
 
 def test_objective_falls_and_constraints_are_met(baseball_result):
     r = baseball_result
     h0 = np.asarray(r.history[0])
     run = h0[np.isfinite(h0)]
-    assert run[-1] < REDUCTION * run[0]
+    assert run[-1] < 0.5 * run[0]
     assert np.all(np.diff(run) <= 1e-9 * run[0])  # BFGS with Wolfe steps never goes up
     assert float(r.aux.release_speed) >= SPEED_MIN
     peak = np.asarray(r.aux.peak_torque)  # theta5..11
@@ -37,20 +69,87 @@ def test_objective_falls_and_constraints_are_met(baseball_result):
     assert np.all(peak[5:] <= NEAR * presets.WRIST_TORQUE_THRESHOLD)
 
 
-def test_result_reports_everything(baseball_result):
+def test_result_reports_everything(setup, baseball_result):
+    arm, m = setup
     r = baseball_result
-    assert int(r.outer_iterations) >= 1 and int(r.iterations) > 0 and int(r.evaluations) >= int(r.iterations)
-    assert int(r.status) in bfgs.STATUS_NAMES and int(r.status) != bfgs.RUNNING
     k = int(r.outer_iterations)
+    assert 1 <= k <= CONFIG.max_outer
+    for per in (r.iterations, r.evaluations, r.inner_status):
+        assert np.all(np.asarray(per[:k]) >= 0) and np.all(np.asarray(per[k:]) == -1)
+    assert np.all(np.asarray(r.evaluations[:k]) >= np.asarray(r.iterations[:k]))
+    for per in (r.grad_norms, r.change):
+        assert np.all(np.isfinite(np.asarray(per[:k]))) and np.all(np.isnan(np.asarray(per[k:])))
     assert np.all(np.isfinite(np.asarray(r.weight_history[:k])))
-    assert np.all(np.isnan(np.asarray(r.weight_history[k:])))
     np.testing.assert_allclose(float(r.weights[0]), 1.0)
     np.testing.assert_allclose(float(r.value), float(np.sum(r.aux.weighted)), rtol=1e-12)
-    assert np.all(np.isfinite(np.asarray(r.q)))
-    # The reported E and the E each inner loop started from are eq. (4) evaluated
-    # afresh (the general path: derivatives of q, 12-joint trunk) at those motions.
-    arm, m = default_arm(), default_motion()
-    fresh = float(np.sum(r.weights * terms(arm, BALLS["baseball"], Motion(t=m.t, q=r.q)).values))
+    # The reported E and the E the first inner loop started from are eq. (4)
+    # evaluated afresh (the general path: derivatives of q, 12-joint trunk).
+    vals = jax.jit(lambda q: terms(arm, BALLS["baseball"], Motion(t=m.t, q=q), CONFIG.objective).values)
+    fresh = float(np.sum(r.weights * vals(r.q)))
     np.testing.assert_allclose(float(r.value), fresh, rtol=FRESH_RTOL)
-    start = float(np.sum(r.weight_history[0] * terms(arm, BALLS["baseball"], m).values))
+    start = float(np.sum(r.weight_history[0] * vals(m.q)))
     np.testing.assert_allclose(float(r.history[0, 0]), start, rtol=FRESH_RTOL)
+
+
+def test_warm_start_shortens_the_later_inner_loops(baseball_result):
+    it = np.asarray(baseball_result.iterations)
+    k = int(baseball_result.outer_iterations)
+    assert k >= 3 and it[k - 1] < 0.1 * it[0]
+
+
+def test_host_loop_of_the_pieces_equals_optimize(setup, baseball_result):
+    """outer_init / outer_step / outer_terminate from Python (the sweep's way) = optimize's while_loop."""
+    arm, m = setup
+    ball = BALLS["baseball"]
+    step = jax.jit(lambda s: outer_step(arm, m.t, ball, s, CONFIG))
+    s = outer_init(arm, m, ball, CONFIG)
+    n = 0
+    while not bool(outer_terminate(s, CONFIG)):
+        s = step(s)
+        n += 1
+    r = result(s)
+    assert n == int(baseball_result.outer_iterations) == int(r.outer_iterations)
+    assert int(r.status) == int(baseball_result.status)
+    np.testing.assert_array_equal(np.asarray(r.iterations), np.asarray(baseball_result.iterations))
+    np.testing.assert_allclose(np.asarray(r.q), np.asarray(baseball_result.q), rtol=0, atol=1e-9)
+    # a terminated state is left as it is
+    again = step(s)
+    for a, b in zip(jax.tree.leaves(again), jax.tree.leaves(s)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # and the state survives a round trip through plain arrays (the checkpoint's form)
+    back = state_from_arrays(state_to_arrays(s), s)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(s)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="inv_hessian"):
+        bad = state_to_arrays(s)
+        bad["inv_hessian"] = bad["inv_hessian"][:3]
+        state_from_arrays(bad, s)
+
+
+def test_statuses_are_named():
+    assert [status_name(s) for s in Status] == ["converged", "max_iterations", "stalled", "nonfinite"]
+    assert status_name(RUNNING) == "running"
+    # the inner BFGS codes map onto the same numbers
+    assert (bfgs.CONVERGED, bfgs.MAX_ITERATIONS, bfgs.STALLED, bfgs.NONFINITE) == tuple(int(s) for s in Status)
+    with pytest.raises(ValueError, match="outer_tol"):
+        OptimizeConfig(outer_tol=0.0)
+
+
+def test_vmapped_over_balls_each_member_stops_on_its_own(setup, baseball_result):
+    """optimize vmapped over three balls, one of them with a NaN mass: statuses per member.
+
+    The NaN ball is reported ``nonfinite`` (never converged) after one outer
+    iteration and keeps the initial motion (the best finite iterate); the others
+    converge, the baseball to the optimum it reaches alone.
+    """
+    arm, m = setup
+    nan_ball = dataclasses.replace(BALLS["golf"], mass=jnp.asarray(jnp.nan))
+    balls = stack_balls([BALLS["baseball"], BALLS["basketball"], nan_ball])
+    r = jax.jit(jax.vmap(lambda b: optimize(arm, m, b, CONFIG)))(balls)
+    assert [status_name(s) for s in r.status] == ["converged", "converged", "nonfinite"]
+    assert [bool(c) for c in r.converged] == [True, True, False]
+    assert int(r.outer_iterations[2]) == 1
+    np.testing.assert_array_equal(np.asarray(r.q[2]), np.asarray(m.q))
+    assert int(r.outer_iterations[0]) == int(baseball_result.outer_iterations)
+    # the same optimum to the accuracy the tolerances determine it (rounding differs under vmap)
+    np.testing.assert_allclose(np.asarray(r.q[0]), np.asarray(baseball_result.q), atol=VMAP_ATOL)

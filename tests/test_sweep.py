@@ -14,7 +14,6 @@ from jaxpitch import presets
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED_TOL = 1.5  # [m/s] quick-run release speeds within 1.5 m/s of the 35 m/s threshold (issue 5)
 PNG = b"\x89PNG\r\n\x1a\n"
-BATCH_RTOL = 1e-7  # same iterates whether the balls are vmapped or not (rounding only)
 
 
 #: The CLI's persistent compilation cache for these tests (kept out of ~/.cache).
@@ -41,6 +40,7 @@ def test_compiled_programs_are_cached(quick_run):
 
 def test_quick_run_writes_every_output(quick_run):
     out, p = quick_run
+    assert "did not converge" in p.stderr and "warning" in p.stderr  # --quick implies --allow-unconverged
     for name in ("table3.csv", "table3.md", "summary.json", "motions.npz", "report.md", "animation.gif",
                  "hand_acceleration.png", "hand_jerk.png", "figure4_stick_figures.png", "checkpoint.npz"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
@@ -72,6 +72,10 @@ def test_summary_and_motions(quick_run):
     for b in s["balls"].values():
         assert b["group"] in ("I", "II", "boundary")
         assert b["iterations"] > 0 and set(b["terms"]) == {"torque", "torque_rate", "release_speed", "joint_range", "joint_torque"}
+        # --quick stops on its budget: reported as such, never as converged
+        assert b["status"] == "max_iterations" and not b["converged"] and not b["verified"]
+        assert b["rel_grad_norm"] > b["rel_grad_tolerance"] and len(b["iterations_per_outer"]) == 1
+        assert b["fd_check"]["agrees"]  # the gradient is right even where it is not small
     with np.load(out / "motions.npz") as m:
         assert m["q"].shape == (8, 301, 12) and m["tau"].shape == (8, 301, 12) and m["t"].shape == (301,)
         assert np.all(np.isfinite(m["q"]))
@@ -88,12 +92,18 @@ def test_resume_continues_from_the_checkpoint(quick_run):
     assert (out / "table3.csv").is_file()
 
 
-def test_custom_ball_and_subset(tmp_path):
+def test_custom_ball_and_subset_and_an_unconverged_run_exits_non_zero(tmp_path):
     p = run("--balls", "golf", "--ball", "medicine:1.0:0.10", "--max-iter", "3", "--n-basis", "6",
             "--max-outer", "1", "--no-animation", "--out", str(tmp_path))
-    assert p.returncode == 0, p.stderr
+    # 3 BFGS iterations reach no optimum: the outputs are written, the exit status says so in one line
+    assert p.returncode == 3, p.stderr
+    err = [ln for ln in p.stderr.strip().splitlines() if "sweep_balls" in ln]
+    assert len(err) == 1 and "did not converge" in err[0] and "golf (max_iterations)" in err[0]
     with open(tmp_path / "table3.csv") as f:
         assert [r["ball"] for r in csv.DictReader(f)] == ["golf", "medicine"]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert not s["all_converged"] and s["balls"]["golf"]["status"] == "max_iterations"
+    assert "Not converged: golf, medicine" in (tmp_path / "report.md").read_text()
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -119,28 +129,66 @@ def test_malformed_motion_file_fails_in_one_line(tmp_path):
 
 
 
-def test_batch_size_does_not_change_the_result():
-    """Balls one after another (lax.map, the CPU default) and vmapped together give the same sweep.
-
-    This is also the test that the optimiser (outer_step: weights, BFGS, line
-    search) vmaps over balls member by member, on the path the sweep runs.
-    """
+def _small_sweep_inputs(max_iter=1500, max_outer=12):
     from jaxpitch import bfgs
     from jaxpitch.balls import BALLS
     from jaxpitch.model import default_arm
     from jaxpitch.motion import default_motion
     from jaxpitch.objective import ObjectiveSettings
     from jaxpitch.optimize import OptimizeConfig
-    from jaxpitch.sweep import run_sweep
 
     cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=6),
-                         inner=bfgs.BFGSSettings(max_iter=4, gtol=0.0, gtol_rel=1e-5), max_outer=1)
+                         inner=bfgs.BFGSSettings(max_iter=max_iter, gtol=0.0, gtol_value=1e-6), max_outer=max_outer)
     balls = {n: BALLS[n] for n in ("golf", "basketball")}
-    arm, m = default_arm(), default_motion()
+    return default_arm(), default_motion(), balls, cfg
+
+
+def test_batch_size_does_not_change_the_statuses():
+    """Balls one after another (lax.map, the CPU default) and vmapped together, run to convergence.
+
+    Both batchings converge, with the same statuses, to verified stationary
+    points. Their motions need not agree: the objective has neighbouring local
+    minima and the different rounding of a vmapped program can send a long BFGS
+    path into another one (measured on this problem: up to 2.3 rad apart; on
+    the default sweep golf and the Japanese baseball, docs/model.md
+    "Convergence"). That the optimiser vmaps member by member is
+    tests/test_optimize.py's vmapped test.
+    """
+    from jaxpitch.sweep import run_sweep
+
+    arm, m, balls, cfg = _small_sweep_inputs()
     seq = run_sweep(arm, m, balls, cfg, progress=None, batch=1)
     vec = run_sweep(arm, m, balls, cfg, progress=None, batch=2)
-    np.testing.assert_allclose(seq["q"], vec["q"], rtol=BATCH_RTOL, atol=BATCH_RTOL)
-    np.testing.assert_array_equal(seq["iterations"], vec["iterations"])
+    assert list(seq["status"]) == list(vec["status"]) == [0, 0]  # both converged, both ways
+    assert np.all(seq["grad_norm"] <= cfg.inner.gtol_value) and np.all(vec["grad_norm"] <= cfg.inner.gtol_value)
     assert not np.allclose(seq["q"][0], seq["q"][1])  # the two balls really differ
     with pytest.raises(ValueError, match="batch"):
         run_sweep(arm, m, balls, cfg, progress=None, batch=0)
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path):
+    """A sweep stopped after its first outer iteration (checkpoint written), resumed: bitwise the same result."""
+    from jaxpitch.sweep import run_sweep
+
+    arm, m, balls, cfg = _small_sweep_inputs()  # the batch test's settings: the compiled step is reused
+    full = run_sweep(arm, m, balls, cfg, progress=None)
+
+    def kill_after_first(line):
+        if line.startswith("outer 1/"):
+            raise _Killed(line)
+
+    with pytest.raises(_Killed):
+        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, progress=kill_after_first)
+    lines = []
+    again = run_sweep(arm, m, balls, cfg, out_dir=tmp_path, resume=True, progress=lines.append)
+    assert "1 outer iteration(s) done" in lines[0] and lines[1].startswith("outer 2/")
+    for k in ("q", "status", "iterations", "evaluations", "change", "grad_norms", "history", "weights"):
+        np.testing.assert_array_equal(again[k], full[k], err_msg=k)
+    # a corrupt checkpoint is named, not a raw zipfile error
+    (tmp_path / "checkpoint.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match="checkpoint.*cannot be read"):
+        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, resume=True, progress=None)
