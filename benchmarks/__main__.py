@@ -87,7 +87,7 @@ from jaxpitch import bfgs  # noqa: E402
 from jaxpitch.balls import BALLS  # noqa: E402
 from jaxpitch.model import default_arm  # noqa: E402
 from jaxpitch.objective import ObjectiveSettings, n_params, objective  # noqa: E402
-from jaxpitch.optimize import OptimizeConfig  # noqa: E402
+from jaxpitch.optimize import OptimizeConfig, status_name  # noqa: E402
 from jaxpitch.sweep import run_sweep  # noqa: E402
 
 SCHEMA = 1
@@ -219,12 +219,15 @@ def section_optimizer(ctx: Context) -> dict:
     figs[f"bfgs_iteration_{b}_balls_vmapped"] = {**_per(stb, itb),
                                                  "note": "run time to convergence / iterations of the slowest member"}
 
-    # The full sweep: run_sweep jits a fresh vmapped outer_step on every call,
-    # so every repeat includes its compilation; JAX's own compile events give it apart.
+    # The full sweep to true convergence (every ball's status is reported). The
+    # compiled outer step is cached across calls, so each repeat clears JAX's
+    # caches first: every repeat includes its compilation; JAX's own compile
+    # events give it apart.
     arm = default_arm()
     balls = {n: BALLS[n] for n in ctx.names}
     totals, compiles, runs = [], [], []
     for _ in range(cfg.sweep_repeats):
+        jax.clear_caches()
         _compile_log.clear()
         t0 = time.perf_counter()
         res = run_sweep(arm, ctx.motion, balls, cfg.optimize, progress=None)
@@ -232,8 +235,9 @@ def section_optimizer(ctx: Context) -> dict:
         compiles.append(sum(_compile_log))
         runs.append(totals[-1] - compiles[-1])
     sweep = {"balls": len(balls), "steps": int(ctx.motion.t.shape[0]), "converged": int(np.sum(res["converged"])),
+             "statuses": dict(zip(ctx.names, map(status_name, res["status"]))),
              "outer_iterations": dict(zip(ctx.names, map(int, res["outer_iterations"]))),
-             "iterations": dict(zip(ctx.names, map(int, res["iterations"]))),
+             "iterations": dict(zip(ctx.names, (int(np.sum(np.maximum(i, 0))) for i in res["iterations"]))),
              "values": dict(zip(ctx.names, map(float, res["value"])))}
     figs["sweep_total_including_compile"] = {**stats_of(totals), **sweep}
     figs["sweep_compile"] = {**stats_of(compiles),
@@ -334,11 +338,13 @@ def goals(sections: dict, cfg: Config) -> list[dict]:
     add("objective value+gradient, 1 ball <= 1 ms", None if t1 is None else 1e3 * t1, 1.0, "<=", "ms")
     pin_both = _fig(sections, "peers", "pinocchio_rnea_plus_derivatives_loop")
     pin_der = _fig(sections, "peers", "pinocchio_rnea_derivatives_loop")
+    pin_skip = sections.get("peers", {}).get("figures", {}).get("pinocchio_rnea_plus_derivatives_loop", {}).get("skipped")
     add("objective value+gradient, 1 ball, faster than Pinocchio RNEA + RNEA derivatives (Python loop, same steps):"
         " t_ours / t_pinocchio < 1",
         None if (t1 is None or pin_both is None) else t1 / pin_both, 1.0, "<=", "x",
-        note="" if (t1 is None or pin_der is None) else f"vs computeRNEADerivatives alone (it returns tau too): "
-                                                         f"{t1 / pin_der:.2f} x")
+        note=pin_skip if pin_both is None and pin_skip else
+        ("" if (t1 is None or pin_der is None) else f"vs computeRNEADerivatives alone (it returns tau too): "
+                                                    f"{t1 / pin_der:.2f} x"))
     add(f"{cfg.n_balls} balls vmapped <= 4 x one ball: t_{cfg.n_balls} / t_1",
         None if (t1 is None or tb is None) else tb / t1, 4.0, "<=", "x")
     sw = _fig(sections, "optimizer", "sweep_total_including_compile")

@@ -325,8 +325,10 @@ def scipy_sweep(motion: Motion, names, config: OptimizeConfig = OptimizeConfig()
 
     Ball after ball (SciPy is sequential), same rule, tolerances and limits as
     :func:`jaxpitch.optimize.outer_step`: weights renewed at the current motion,
-    E scaled by its value there, inner gtol = gtol_rel * |g0|_inf, outer stop
-    when max |delta theta| < outer_tol. Returns per-ball final E and timings.
+    E scaled by its value there, inner gtol = gtol_rel * |g0|_inf or the relative
+    gradient gtol_value (by a callback), outer stop when max |delta theta| <
+    outer_tol. No warm start (SciPy's BFGS takes no initial inverse Hessian).
+    Returns per-ball final E and timings.
     """
     import scipy.optimize as so
 
@@ -350,14 +352,23 @@ def scipy_sweep(motion: Motion, names, config: OptimizeConfig = OptimizeConfig()
             e0, g0 = bs.value_and_grad_1(jnp.asarray(y0), args)
             e0 = float(e0)
             count = [0]
+            last = {}
 
-            def fun(y, args=args, e0=e0, count=count):
+            def fun(y, args=args, e0=e0, count=count, last=last):
                 count[0] += 1
                 v, g = bs.value_and_grad_1(jnp.asarray(y), args)
-                return float(v) / e0, np.asarray(g) / e0
+                last.update(x=np.array(y), f=float(v) / e0, g=np.asarray(g) / e0)
+                return last["f"], last["g"]
+
+            def stationary(intermediate_result, last=last):
+                # our relative-gradient test (BFGSSettings.gtol_value): SciPy has none, so stop it here
+                if inner.gtol_value > 0 and np.array_equal(last.get("x"), intermediate_result.x) and \
+                        np.max(np.abs(last["g"])) <= inner.gtol_value * abs(last["f"]):
+                    raise StopIteration
 
             gtol = max(inner.gtol, inner.gtol_rel * float(jnp.max(jnp.abs(g0)))) / e0
-            r = so.minimize(fun, y0, jac=True, method="BFGS", options=dict(maxiter=inner.max_iter, gtol=gtol))
+            r = so.minimize(fun, y0, jac=True, method="BFGS", callback=stationary,
+                            options=dict(maxiter=inner.max_iter, gtol=gtol))
             it, ev = it + int(r.nit), ev + count[0]
             new_q = motion_from_y(jnp.asarray(r.x), args).q
             change = float(jnp.max(jnp.abs(new_q - q)))

@@ -104,8 +104,11 @@ def test_goals_reported(tiny_report):
     goals = report["goals"]
     assert len(goals) == 6
     for g in goals:
-        assert g["goal"] and g["met"] in (True, False), g  # every section ran, so every goal is measured
-        assert _finite(g["measured"]) and _finite(g["ratio"]) and _finite(g["target"]), g
+        assert g["goal"] and _finite(g["target"]), g
+        if g["met"] is None:  # only a goal whose peer is not installed (an optional extra) goes unmeasured
+            assert g["note"].startswith("skipped: ") and g["measured"] is None, g
+        else:  # every section ran, so every other goal is measured
+            assert g["met"] in (True, False) and _finite(g["measured"]) and _finite(g["ratio"]), g
 
 
 def test_linear_fit_matches_the_figures(tiny_report):
