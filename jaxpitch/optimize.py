@@ -210,6 +210,14 @@ def outer_step(arm, t, ball, state: OuterState, config: OptimizeConfig = Optimiz
     NONFINITE, or MAX_ITERATIONS / STALLED (from the inner loop's status) when
     this was the last allowed outer iteration; else RUNNING.
     """
+    # lax.cond skips the inner loop of a finished member when unbatched (the sweep's
+    # default lax.map); under vmap it becomes a select and both sides run.
+    return jax.lax.cond(outer_terminate(state, config), lambda st: st,
+                        lambda st: _outer_iteration(arm, t, ball, st, config), state)
+
+
+def _outer_iteration(arm, t, ball, state: OuterState, config: OptimizeConfig) -> OuterState:
+    """:func:`outer_step` for a state that is still running."""
     s = config.objective
     q, k = state.q, state.k
     args = make_args(arm, ball, Motion(t=t, q=q), s, weights=jnp.ones(N_TERMS, q.dtype))
@@ -241,8 +249,7 @@ def outer_step(arm, t, ball, state: OuterState, config: OptimizeConfig = Optimiz
         grad_norm=state.grad_norm.at[k].set(rel_grad), change=state.change.at[k].set(change),
         history=state.history.at[k].set(res.history * e0), weight_history=state.weight_history.at[k].set(w),
     )
-    done = outer_terminate(state, config)
-    return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
+    return new
 
 
 def result(state: OuterState) -> Result:
