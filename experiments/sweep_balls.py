@@ -331,9 +331,11 @@ def _run(args) -> int:
         lines.append(f"| {r['ball']} | {r['ours']} | {r['paper'] or '-'} | {'yes' if r['agree'] else 'no'} | {groups[r['ball']][1]} |")
     n_agree = sum(1 for r in comparison if r["agree"])
     caveat = ("Differences from the paper can come from a different initial motion (a synthetic fastball or "
-              "another pitcher, not the paper's captured professional), our penalty shapes (squared hinges) and "
-              "weight floors, the B-spline parameterisation and the optimisation budget (--quick runs differ from "
-              "full ones). The model is not tuned to force the paper's answer.")
+              "another pitcher, not the paper's captured professional), our penalty shapes (C2 squared hinges) and "
+              "weight floors, the B-spline parameterisation, the optimisation budget (--quick runs are not converged) "
+              "and which of several neighbouring local optima the optimiser reaches (the objective is nonconvex: "
+              "different rounding, e.g. --batch, can end a ball in another one; docs/model.md, Convergence). "
+              "The model is not tuned to force the paper's answer.")
     lead = (f"All {n_agree} balls fall in the paper's group." if n_agree == len(comparison) else
             f"{n_agree} of {len(comparison)} balls fall in the paper's group.")
     lines += ["", lead + " " + caveat, "",
