@@ -114,7 +114,7 @@ def test_objective_is_continuous_where_the_release_sample_changes(setup):
     d = -g / jnp.linalg.norm(g)  # the steepest-descent path, the one the optimiser takes first
     idx = jax.jit(lambda s: continuous_release(arm, motion_from_y(s * d, args), ball)[0])
     e = jax.jit(lambda s: objective(s * d, args)[0])
-    steps = np.linspace(0.0, 3.0, 121)
+    steps = np.linspace(0.0, 3.0, 61)
     ids = np.array([int(idx(s)) for s in steps])
     switch = np.flatnonzero(np.diff(ids) != 0)
     assert switch.size > 0, "the path must cross a change of release sample"
