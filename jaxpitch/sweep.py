@@ -48,22 +48,39 @@ def fingerprint(names, motion: Motion, config: OptimizeConfig, balls) -> str:
     return h.hexdigest()[:16]
 
 
-def _load_checkpoint(path, key, like, progress):
-    """The stacked OuterState saved at ``path`` if it is for these inputs, else None."""
+def _set_aside(path, tag, progress, why):
+    """Rename the checkpoint at ``path`` to ``checkpoint.<tag>.npz`` (never overwrite one) and say so."""
+    root, ext = os.path.splitext(path)
+    dest, n = f"{root}.{tag}{ext}", 1
+    while os.path.exists(dest):
+        dest, n = f"{root}.{tag}-{n}{ext}", n + 1
+    os.replace(path, dest)
+    if progress:
+        progress(f"checkpoint {path} {why}; kept as {dest}; starting afresh")
+
+
+def _checkpoint_state(path, key, like, resume, progress):
+    """The stacked OuterState to resume from ``path``, or None to start afresh.
+
+    A checkpoint that is not resumed (other inputs, no ``resume``, or
+    unreadable) is renamed, never overwritten: ``checkpoint.<its fingerprint>.npz``,
+    or ``checkpoint.corrupt.npz`` when it cannot be read.
+    """
     try:
         with np.load(path) as f:
             d = {k: f[k] for k in f.files}
-    except Exception as e:  # noqa: BLE001 - any unreadable file is reported by name
-        raise ValueError(f"checkpoint {path} cannot be read ({type(e).__name__}: {e}); "
-                         "move it away or run without --resume") from None
-    if str(d.get("fingerprint", "")) != key:
-        if progress:
-            progress(f"checkpoint {path} is for other inputs; starting afresh")
+        found = str(d.get("fingerprint", "none"))
+    except Exception as e:  # noqa: BLE001 - any unreadable file is reported by name and set aside
+        _set_aside(path, "corrupt", progress, f"cannot be read ({type(e).__name__}: {e})")
+        return None
+    if not resume or found != key:
+        _set_aside(path, found, progress, "is for other inputs" if resume else "exists and --resume was not given")
         return None
     try:
         state = state_from_arrays(d, like)
     except ValueError as e:
-        raise ValueError(f"checkpoint {path}: {e}; move it away or run without --resume") from None
+        _set_aside(path, "corrupt", progress, f"does not hold a sweep state ({e})")
+        return None
     if progress:
         progress(f"resuming from {path}: {int(np.max(np.asarray(state.k)))} outer iteration(s) done")
     return state
@@ -86,6 +103,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
       out_dir: folder for ``checkpoint.npz`` (written atomically after every
         outer iteration), or None for no checkpoint.
       resume: continue from ``out_dir/checkpoint.npz`` if it matches these inputs.
+        A checkpoint that is not resumed is kept under another name
+        (``checkpoint.<fingerprint>.npz``, ``checkpoint.corrupt.npz``), never overwritten.
       progress: callable taking one line of text per outer iteration, or None.
       batch: balls vmapped together (>= 1); groups run one after another
         (``lax.map``). Results agree to rounding and the convergence tolerance.
@@ -106,8 +125,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     key = fingerprint(names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
     state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
-    if resume and path is not None and os.path.exists(path):
-        state = _load_checkpoint(path, key, state, progress) or state
+    if path is not None and os.path.exists(path):
+        state = _checkpoint_state(path, key, state, resume, progress) or state
     while bool(np.any(np.asarray(state.status) == RUNNING)):
         state = _sweep_step(arm, motion.t, state, stacked, config=config, batch=batch)
         host = jax.device_get(state)

@@ -188,7 +188,27 @@ def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path):
     assert "1 outer iteration(s) done" in lines[0] and lines[1].startswith("outer 2/")
     for k in ("q", "status", "iterations", "evaluations", "change", "grad_norms", "history", "weights"):
         np.testing.assert_array_equal(again[k], full[k], err_msg=k)
-    # a corrupt checkpoint is named, not a raw zipfile error
+    # a corrupt checkpoint is named and set aside, not a raw zipfile error; the run starts afresh
     (tmp_path / "checkpoint.npz").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(ValueError, match="checkpoint.*cannot be read"):
-        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, resume=True, progress=None)
+    def stop_at_once(line):  # the checkpoint is dealt with before any work: stop there
+        lines.append(line)
+        raise _Killed(line)
+
+    lines = []
+    with pytest.raises(_Killed):
+        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, resume=True, progress=stop_at_once)
+    assert "cannot be read" in lines[0] and "checkpoint.corrupt.npz" in lines[0] and "afresh" in lines[0]
+    assert (tmp_path / "checkpoint.corrupt.npz").read_bytes().endswith(b"truncated")
+    assert not (tmp_path / "checkpoint.npz").exists()
+    with pytest.raises(_Killed):  # a checkpoint again, to be kept below
+        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, progress=kill_after_first)
+    # a checkpoint of other inputs (here the balls in another order) is kept under its fingerprint
+    other = dict(reversed(list(balls.items())))
+    before = (tmp_path / "checkpoint.npz").read_bytes()
+    lines = []
+    with pytest.raises(_Killed):
+        run_sweep(arm, m, other, cfg, out_dir=tmp_path, resume=True, progress=stop_at_once)
+    assert "is for other inputs" in lines[0]
+    kept = [f for f in os.listdir(tmp_path) if f.startswith("checkpoint.") and f not in
+            ("checkpoint.npz", "checkpoint.corrupt.npz")]
+    assert len(kept) == 1 and (tmp_path / kept[0]).read_bytes() == before
