@@ -301,11 +301,10 @@ def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa, settings: "ObjectiveSetti
     j3 = _trapezoid(jnp.sum(hinge2(th - hi[:, None], on_deg) + hinge2(lo[:, None] - th, on_deg), axis=0), dt)
     j4 = _split_integral(over(held), over(free), rel.time, t, dt)
     w = (t <= rel.time).astype(t.dtype)  # for the reports: the ball held at the samples up to t*
-    t_arm = jax.lax.stop_gradient(free + w * out.tau_ball[ARM])
     tau = (out.tau_free + w * out.tau_ball).T
     return Terms(
         values=jnp.stack([j0, j1, j2, j3, j4]), tau=tau, release_index=rel.index, release_speed=rel.speed,
-        release_time=rel.time, peak_torque=jnp.max(jnp.abs(t_arm), axis=1),
+        release_time=rel.time, peak_torque=jnp.max(jnp.abs(jax.lax.stop_gradient(tau[:, ARM])), axis=0),
     )
 
 

@@ -58,17 +58,22 @@ def release_index(arm, motion: Motion, ball) -> Release:
     return release_from_path(motion.t, pos, vel)
 
 
+def _rule_index(vel):
+    """The paper's rule on sampled velocities vel [m/s] (N, 3): (sample index, any downward sample, horizontal speed (N,))."""
+    horiz = jnp.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2 + 1e-30)
+    down = vel[:, 2] < 0
+    valid = jnp.any(down)
+    score = jnp.where(down | ~valid, jax.lax.stop_gradient(horiz), -jnp.inf)
+    return jnp.argmax(score), valid, horiz
+
+
 def release_from_path(t, pos, vel) -> Release:
     """The release rule applied to a ball path: t [s] (N,), pos [m] and vel [m/s] (N, 3).
 
     See :func:`release_index`; exposed so callers that already have the path
     (the objective) do not compute it twice.
     """
-    horiz = jnp.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2 + 1e-30)
-    down = vel[:, 2] < 0
-    valid = jnp.any(down)
-    score = jnp.where(down | ~valid, jax.lax.stop_gradient(horiz), -jnp.inf)
-    idx = jnp.argmax(score)
+    idx, valid, horiz = _rule_index(vel)
     v = vel[idx]
     return Release(
         index=idx, valid=valid, time=t[idx], position=pos[idx], velocity=v,
@@ -143,7 +148,7 @@ def smooth_release(t, vel_t) -> SmoothRelease:
 
     The rule (:func:`release_from_path`) picks sample i. Around it the ball
     velocity is replaced by its C2 cubic-spline quasi-interpolant V(t)
-    (:func:`_quasi_interpolant`, over i +- 4 samples) and
+    (:func:`_quasi_interpolant`, over i +- 6 samples, ``_HALF_WINDOW``) and
 
     - t_p: the stationary point of the horizontal speed H(t) = |V_xy(t)| in
       [t_{i-4}, t_{i+1}] (Newton on H' = 0; the bracket's end if H has none
@@ -168,8 +173,7 @@ def smooth_release(t, vel_t) -> SmoothRelease:
     """
     n = t.shape[0]
     dt = t[1] - t[0]
-    rel = release_from_path(t, jnp.zeros((n, 3), vel_t.dtype), vel_t.T)
-    i = rel.index
+    i = _rule_index(vel_t.T)[0]
     w = 2 * _HALF_WINDOW + 1
     start = jnp.clip(i - _HALF_WINDOW, 0, n - w)
     win = jax.lax.dynamic_slice_in_dim(vel_t, start, w, axis=-1)
