@@ -34,20 +34,6 @@ QUICK = dict(n_basis=12, max_iter=15, max_outer=1)
 FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
 #: Exit status when a ball did not reach a verified stationary point (without --allow-unconverged).
 EXIT_UNCONVERGED = 3
-def one_sided_ok(err) -> bool:
-    """Forward and backward differences approach the autodiff slope as h -> h/10 (no kink): err (n_dir, 2, 2)."""
-    err = np.asarray(err)
-    return bool(np.all(err[..., 1] <= ONE_SIDED_RATIO * err[..., 0] + ONE_SIDED_FLOOR))
-
-
-#: One-sided differences at h/10 must be this much closer to the autodiff slope than at h
-#: (0.1 for a smooth function; a kink leaves them where they are).
-ONE_SIDED_RATIO = 0.3
-#: ... up to the rounding of E / |E| over h/10 = 1e-5 rad (1e-13 / 1e-5) [1/rad].
-ONE_SIDED_FLOOR = 1e-7
-#: Autodiff and finite-difference slopes (relative to |E|, along unit directions)
-#: must agree to this fraction of the relative gradient (or of its tolerance).
-FD_AGREEMENT = 0.1
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -212,8 +198,7 @@ def _run(args) -> int:
     for i, n in enumerate(names):
         st = status_name(res["status"][i])
         k = int(res["outer_iterations"][i])
-        fd_ok = bool(float(chk.fd_error[i]) <= FD_AGREEMENT * max(float(chk.rel_grad[i]), REL_GRAD_TOL)
-                     and one_sided_ok(chk.one_sided_error[i]))
+        fd_ok = bool(chk.agrees[i])
         solver[n] = {
             "status": st, "converged": st == "converged", "verified": st == "converged" and fd_ok,
             "outer_iterations": k, "iterations": int(np.sum(np.maximum(res["iterations"][i], 0))),
@@ -229,7 +214,7 @@ def _run(args) -> int:
                          "max_abs_difference": float(chk.fd_error[i]), "agrees": fd_ok,
                          "one_sided_error_h_and_h_over_10": [[[float(v) for v in side] for side in d]
                                                              for d in chk.one_sided_error[i]],
-                         "one_sided_converge": one_sided_ok(chk.one_sided_error[i])},
+                         "one_sided_converge": bool(chk.one_sided_converge[i])},
         }
     print("  solver (relative gradient ||dE/dy||_inf/|E| [1/rad]; dq: motion change of the last outer iteration [rad]):")
     for n in names:

@@ -291,8 +291,11 @@ class StationarityCheck(NamedTuple):
     max |slope_ad - slope_fd| [1/rad] (); one_sided_error: (n_dir, 2, 2) the
     errors |forward or backward difference - slope_ad| / |E| at steps h and
     h/10 (axis 1: forward, backward; axis 2: h, h/10), which shrink ~10x for a
-    C1 objective and stay put at a kink; directions: the first is the unit
-    gradient, the others random unit vectors.
+    C1 objective and stay put at a kink; one_sided_converge: () bool, they
+    shrink (:data:`ONE_SIDED_RATIO`, above :data:`ONE_SIDED_FLOOR`); agrees: ()
+    bool, fd_error <= FD_AGREEMENT max(rel_grad, REL_GRAD_TOL) and
+    one_sided_converge. Directions: the first is the unit gradient, the others
+    random unit vectors.
     """
 
     value: jax.Array
@@ -301,10 +304,20 @@ class StationarityCheck(NamedTuple):
     slope_fd: jax.Array
     fd_error: jax.Array
     one_sided_error: jax.Array
+    one_sided_converge: jax.Array
+    agrees: jax.Array
 
 
 #: Step of the central differences in check_stationary [rad along a unit direction].
 FD_STEP = 1e-4
+#: Autodiff and finite-difference slopes (relative to |E|, along unit directions)
+#: must agree to this fraction of the relative gradient (or of its tolerance).
+FD_AGREEMENT = 0.1
+#: One-sided differences at h/10 must be this much closer to the autodiff slope than at h
+#: (0.1 for a smooth function; a kink leaves them where they are) ...
+ONE_SIDED_RATIO = 0.3
+#: ... up to the rounding of E / |E| over h/10 = 1e-5 rad (1e-13 / 1e-5) [1/rad].
+ONE_SIDED_FLOOR = 1e-7
 
 
 def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSettings = ObjectiveSettings(),
@@ -315,7 +328,7 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
     unit gradient and ``n_random`` random unit directions, dE/ds by autodiff is
     compared with (4 D(h/2) - D(h)) / 3, D(h) = (E(h) - E(-h)) / (2 h), h = step.
     A motion is verified stationary when rel_grad is below the tolerance and
-    fd_error is small beside it (both relative to |E|).
+    ``agrees`` (both relative to |E|).
 
     Args: arm; motion: the returned motion; ball; weights: W0..W4 (5,) of its
     inner loop; settings; n_random; seed; step [rad].
@@ -341,9 +354,13 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
     slope_fd, one_sided = jax.lax.map(fd, dirs)
     slope_ad = dirs @ g / scale
     slope_fd = slope_fd / scale
-    return StationarityCheck(value=value, rel_grad=jnp.max(jnp.abs(g)) / scale, slope_ad=slope_ad, slope_fd=slope_fd,
-                             fd_error=jnp.max(jnp.abs(slope_ad - slope_fd)),
-                             one_sided_error=jnp.abs(one_sided / scale - slope_ad[:, None, None]))
+    rel_grad = jnp.max(jnp.abs(g)) / scale
+    fd_error = jnp.max(jnp.abs(slope_ad - slope_fd))
+    one_sided_error = jnp.abs(one_sided / scale - slope_ad[:, None, None])
+    converge = jnp.all(one_sided_error[..., 1] <= ONE_SIDED_RATIO * one_sided_error[..., 0] + ONE_SIDED_FLOOR)
+    agrees = (fd_error <= FD_AGREEMENT * jnp.maximum(rel_grad, REL_GRAD_TOL)) & converge
+    return StationarityCheck(value=value, rel_grad=rel_grad, slope_ad=slope_ad, slope_fd=slope_fd, fd_error=fd_error,
+                             one_sided_error=one_sided_error, one_sided_converge=converge, agrees=agrees)
 
 
 def state_to_arrays(state: OuterState) -> dict:

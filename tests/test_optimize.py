@@ -55,6 +55,7 @@ def test_converges_to_a_verified_stationary_point(setup, baseball_result):
     assert float(chk.slope_fd[0]) > 0  # along the gradient E rises, by finite differences too
     err = np.asarray(chk.one_sided_error)  # (direction, forward/backward, h/(h/10)): no kink there
     assert np.all(err[..., 1] <= 0.3 * err[..., 0] + 1e-7), err
+    assert bool(chk.one_sided_converge) and bool(chk.agrees)  # the library's own verdict says the same
 
 
 def test_objective_falls_and_constraints_are_met(baseball_result):
