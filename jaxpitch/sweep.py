@@ -24,7 +24,6 @@ import hashlib
 import os
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch.balls import stack_balls
@@ -127,7 +126,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
     if path is not None and os.path.exists(path):
         state = _checkpoint_state(path, key, state, resume, progress) or state
-    while bool(np.any(np.asarray(state.status) == RUNNING)):
+    host = jax.device_get(state)
+    while np.any(host.status == RUNNING):
         state = _sweep_step(arm, motion.t, state, stacked, config=config, batch=batch)
         host = jax.device_get(state)
         if path is not None:
@@ -141,7 +141,7 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
             per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
                             f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
             progress(f"outer {k}/{config.max_outer}: {done}/{n_b} done ({conv} converged); {per}")
-    res = jax.device_get(jax.vmap(result)(state))
+    res = jax.vmap(result)(host)
     out = {k: np.asarray(v) for k, v in res._asdict().items() if k != "aux"}
     for k, v in res.aux._asdict().items():
         out[k] = np.asarray(v)
