@@ -102,7 +102,7 @@ def run_pinocchio(motion: Motion, repeats: int = 20, ball_name: str = "baseball"
         path = export_urdf(arm, f"{d}/arm.urdf", ball, tiny_mass=0, tiny_inertia=0)
         model = pin.buildModelFromUrdf(str(path))
     data = model.createData()
-    tau_ours = np.asarray(_tau_rnea(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd), bs.anonymous(ball)))
+    tau_ours = np.asarray(_tau_rnea(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd), ball))
     tau_pin = np.stack([np.array(pin.rnea(model, data, q[i], qd[i], qdd[i])) for i in range(n_t)])
     err = _rel_err(tau_pin, tau_ours)
     sanity = dict(steps=n_t, max_rel_err_vs_jaxpitch=err, agrees=bool(err <= PIN_RTOL), pinocchio=pin.__version__)
@@ -169,7 +169,7 @@ def run_mujoco(motion: Motion, repeats: int = 20, ball_name: str = "baseball") -
                       [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
         inertias.append(r @ np.diag(m.body_inertia[bid]) @ r.T)
     arm_bal = dataclasses.replace(arm, inertias=jnp.asarray(np.stack(inertias)))
-    tau_ours = np.asarray(_tau_rnea(arm_bal, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd), bs.anonymous(ball)))
+    tau_ours = np.asarray(_tau_rnea(arm_bal, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd), ball))
     tau_mj = np.zeros_like(q)
     for i in range(n_t):
         data.qpos[:], data.qvel[:], data.qacc[:] = q[i], qd[i], qdd[i]
@@ -341,7 +341,7 @@ def scipy_sweep(motion: Motion, names, config: OptimizeConfig = OptimizeConfig()
     t_all = time.perf_counter()
     for name in names:
         t_ball = time.perf_counter()
-        ball = bs.anonymous(BALLS[name])
+        ball = BALLS[name]
         q = motion.q
         it = ev = k = 0
         for k in range(1, config.max_outer + 1):

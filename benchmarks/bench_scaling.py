@@ -9,19 +9,15 @@ the first call (trace + compile + one run) reported apart as ``compile_s``.
 
 Helpers shared with :mod:`benchmarks.__main__` and :mod:`benchmarks.bench_peers`:
 :func:`setup_args`, :func:`stack_args`, :data:`value_and_grad_1`,
-:data:`value_and_grad_batch`. Balls are made *anonymous* (their static
-``name``/``shape`` replaced by one constant) before they enter a jitted
-function: the objective never reads those two fields, and without them every
-ball has the same pytree structure, so one compilation serves all balls and
-ObjectiveArgs of different balls stack directly (the alternative, used by
-bench_optimize.py, strips the ball from the args and vmaps the stacked balls
-separately; both run the same computation).
+:data:`value_and_grad_batch`. A ball's name and shape are labels outside its
+pytree structure, so one compilation serves all balls and ObjectiveArgs of
+different balls stack directly (bench_optimize.py instead strips the ball from
+the args and vmaps the stacked balls separately; both run the same computation).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 
 import jax
@@ -40,11 +36,6 @@ from jaxpitch.objective import ObjectiveSettings, make_args, n_params, normalise
 BALL_NAMES = tuple(BALLS)
 
 
-def anonymous(ball):
-    """The ball with its static name and shape replaced by constants (one compile for every ball)."""
-    return dataclasses.replace(ball, name="ball", shape="ball")
-
-
 @jax.jit
 def _term_values(arm, ball, motion):
     return terms(arm, ball, motion).values
@@ -60,7 +51,7 @@ def motion_with_steps(steps: int | None) -> Motion:
 
 
 def setup_args(names=BALL_NAMES, motion: Motion | None = None, settings: ObjectiveSettings = ObjectiveSettings()):
-    """ObjectiveArgs per ball (anonymous balls, weights by the paper's rule at ``motion``).
+    """ObjectiveArgs per ball (weights by the paper's rule at ``motion``).
 
     Same as :func:`jaxpitch.objective.make_args` with ``weights=None``, but the
     terms are evaluated by one jitted function instead of eagerly (eager is
@@ -70,14 +61,14 @@ def setup_args(names=BALL_NAMES, motion: Motion | None = None, settings: Objecti
     motion = default_motion() if motion is None else motion
     out = []
     for n in names:
-        ball = anonymous(BALLS[n])
+        ball = BALLS[n]
         w = normalise_weights(_term_values(arm, ball, motion), motion.t[-1] - motion.t[0], settings)
         out.append(make_args(arm, ball, motion, settings, weights=w))
     return out
 
 
 def stack_args(args_list):
-    """Stack ObjectiveArgs of anonymous balls along a new leading axis."""
+    """Stack ObjectiveArgs of balls along a new leading axis."""
     return jax.tree.map(lambda *x: jnp.stack(x), *args_list)
 
 

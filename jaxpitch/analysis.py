@@ -85,7 +85,6 @@ lost there, assumed positive with overtaking). The tests show both outcomes.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax
@@ -226,10 +225,7 @@ def kinematic_series(arm, motion: Motion, ball) -> dict:
       ``valid`` (bool), ``time`` [s], ``speed`` [m/s], ``horizontal_speed``
       [m/s], ``position`` [m] (3,), ``velocity`` [m/s] (3,).
     """
-    # The ball's name and shape are static metadata: normalise them so that one
-    # compiled program serves every ball (kinematics use only the radius).
-    plain = dataclasses.replace(ball, name="ball", shape="sphere")
-    pk, rel, jerk = _series_core(arm, motion, plain)
+    pk, rel, jerk = _series_core(arm, motion, ball)  # one compile for every ball (labels are not traced)
     out = {"t": np.asarray(motion.t, dtype=float), "dt": float(motion.dt)}
     for p in POINTS:
         out[f"{p}_position"] = np.asarray(pk.position[p], dtype=float)

@@ -62,9 +62,13 @@ Pytrees and batches
 :class:`Ball` is a frozen dataclass pytree. Its array leaves have the same
 shapes for every ball (``half_lengths`` is (3,) for spheres too), so balls
 stack into a batch with :func:`stack_balls` and can be vmapped. ``name`` and
-``shape`` are static metadata; ``jax.tree.map(lambda *x: jnp.stack(x), *balls)``
-only works for balls with equal metadata (JAX compares it), so use
-:func:`stack_balls`, whose batch carries the tuples of names and shapes.
+``shape`` are labels, not part of the pytree's structure: every ball has the
+same structure, so one compilation serves all balls (``jax.jit`` traces once for
+the 8 balls of Table 2) and ``jax.tree.map(lambda *x: jnp.stack(x), *balls)``
+stacks any balls. The physics never reads them (the shape has already made the
+inertia). A Ball that JAX rebuilds from leaves (the output of ``jit``,
+``tree.map``, ``grad``) carries ``name=None, shape=None``; :func:`stack_balls`
+keeps the tuples of names and shapes on the batch it builds.
 """
 
 from __future__ import annotations
@@ -78,10 +82,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
+from jaxpitch.checks import FieldSpec, check_fields, validated_pytree
 
 __all__ = [
     "Ball",
     "BALLS",
+    "as_ball",
     "FOOTBALL_PROFILE_EXPONENT",
     "SHAPES",
     "ball_names",
@@ -118,8 +124,9 @@ class Ball:
         inertia: (3, 3) [kg m^2], about the centre, in the ball frame.
         drag_coefficient: () [-], Cd on the frontal area pi radius^2.
         linear_drag: () [kg/s], k of the air friction F = -k v.
-        name: static, the ball's name (a tuple of names for a batch).
-        shape: static, one of :data:`SHAPES` (a tuple for a batch).
+        name: label, the ball's name (a tuple of names for a batch); None on a
+            Ball rebuilt by JAX. Not part of the pytree structure.
+        shape: label, one of :data:`SHAPES` (a tuple for a batch); None as name.
 
     A batch made by :func:`stack_balls` has a leading axis on every leaf.
     """
@@ -132,8 +139,24 @@ class Ball:
     inertia: jax.Array
     drag_coefficient: jax.Array
     linear_drag: jax.Array
-    name: str | tuple[str, ...] = dataclasses.field(default="ball", metadata=dict(static=True))
-    shape: str | tuple[str, ...] = dataclasses.field(default="sphere", metadata=dict(static=True))
+    name: str | tuple[str, ...] | None = "ball"
+    shape: str | tuple[str, ...] | None = "sphere"
+
+    def __post_init__(self):
+        """Check every field (see :mod:`jaxpitch.checks`): ValueError naming ``Ball.<field>`` and its unit."""
+        batch = check_fields(self, _FIELD_SPECS)
+        n = batch[0] if batch else None
+        for label, value, allowed in (("name", self.name, None), ("shape", self.shape, SHAPES)):
+            if value is None:
+                continue
+            items = value if isinstance(value, tuple) else (value,)
+            if not all(isinstance(v, str) for v in items):
+                raise TypeError(f"Ball.{label}: expected a string (a tuple of strings for a batch), got {value!r}")
+            if allowed is not None and any(v not in allowed for v in items):
+                raise ValueError(f"Ball.shape: expected one of {SHAPES}, got {value!r}")
+            if isinstance(value, tuple) and (len(batch) != 1 or len(value) != n):
+                raise ValueError(f"Ball.{label}: a tuple of {len(value)} labels needs fields with one batch axis "
+                                 f"of that length, got batch axes {batch}")
 
     @property
     def frontal_area(self) -> jax.Array:
@@ -156,7 +179,18 @@ _DATA_FIELDS = (
     "drag_coefficient",
     "linear_drag",
 )
-jax.tree_util.register_dataclass(Ball, data_fields=list(_DATA_FIELDS), meta_fields=["name", "shape"])
+#: What each field must hold (one ball; a batch adds a leading axis to all alike).
+_FIELD_SPECS = {
+    "mass": FieldSpec("kg", (), "positive", "mass"),
+    "half_lengths": FieldSpec("m", (3,), "positive", "half-length"),
+    "radius": FieldSpec("m", (), "positive", "grip radius"),
+    "volume": FieldSpec("m^3", (), "positive", "volume"),
+    "density": FieldSpec("kg/m^3", (), "positive", "density"),
+    "inertia": FieldSpec("kg m^2", (3, 3), "any", "inertia matrix"),
+    "drag_coefficient": FieldSpec("-", (), "non-negative", "drag coefficient"),
+    "linear_drag": FieldSpec("kg/s", (), "non-negative", "linear drag coefficient"),
+}
+validated_pytree(_DATA_FIELDS, (), ("name", "shape"))(Ball)
 
 
 # --------------------------------------------------------------------------
@@ -378,6 +412,32 @@ def _table2_ball(name: str) -> Ball:
 
 #: The eight balls of Table 2, in ``presets.BALL_ORDER``.
 BALLS: dict[str, Ball] = {name: _table2_ball(name) for name in presets.BALL_ORDER}
+
+
+def as_ball(ball, argument: str = "ball", *, allow_none: bool = False, single: bool = False) -> Ball | None:
+    """A :class:`Ball` from a Ball or the name of a Table 2 ball (``"baseball"``).
+
+    Args:
+      ball: a Ball, a key of :data:`BALLS`, or None where ``allow_none``.
+      argument: the argument's name for the error message.
+      single: refuse a stacked batch of balls (the function takes one; vmap it).
+    Raises:
+      ValueError: an unknown name (the known ones are listed), a batch where one
+      ball is expected; TypeError: anything else.
+    """
+    if ball is None and allow_none:
+        return None
+    if isinstance(ball, Ball):
+        if single and np.ndim(ball.mass) != 0:
+            raise ValueError(f"{argument}: expected one Ball, got a batch of {np.shape(ball.mass)}; map over a "
+                             f"batch with jax.vmap (or use jaxpitch.sweep.run_sweep)")
+        return ball
+    if isinstance(ball, str):
+        if ball not in BALLS:
+            raise ValueError(f"{argument}: expected a Ball or one of the Table 2 names {', '.join(BALLS)}, got {ball!r}")
+        return BALLS[ball]
+    allowed = "a Ball, a Table 2 ball name" + (" or None" if allow_none else "")
+    raise TypeError(f"{argument}: expected {allowed}, got {type(ball).__name__}")
 
 
 def football_report() -> dict:

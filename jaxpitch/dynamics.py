@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxpitch import presets
-from jaxpitch.kinematics import Chain, _as_time_last, chain, mm, mv, skew
+from jaxpitch.balls import as_ball
+from jaxpitch.kinematics import Chain, _as_time_last, as_coordinates, chain, check_arm, mm, mv, skew
 from jaxpitch.model import BODY_FRAMES, ArmModel, ball_pose, body_pseudo_inertias
 
 _FRAMES = jnp.asarray(BODY_FRAMES)
@@ -429,16 +430,27 @@ def inverse_dynamics(arm: ArmModel, q, qd, qdd, ball=None, *, method: str = "tra
       q: joint coordinates [m, rad] (12,) or (T, 12).
       qd: joint velocities [m/s, rad/s], same shape.
       qdd: joint accelerations [m/s^2, rad/s^2], same shape.
-      ball: the held ball (before release) or None (after release).
+      ball: the held ball (before release), a Table 2 name ("baseball"), or
+        None (after release). One ball: vmap for a batch of balls.
       method: "trace" (paper eqs. 1-3, default of this function) or "rnea"
         (recursive Newton-Euler, Featherstone 2008).
       gravity: (3,) [m/s^2], default presets.GRAVITY.
     Returns:
       tau, same shape as q. A left-handed arm (mirror image, same q) has the
       same tau as the right-handed one: mirroring preserves the Lagrangian.
+      Leading batch axes (B, T, 12) are mapped over.
+    Raises:
+      ValueError / TypeError naming the argument (q, qd, qdd, ball, arm, method).
     """
     if method not in _METHODS:
         raise ValueError(f"method: expected one of {sorted(_METHODS)}, got {method!r}")
+    arm = check_arm(arm)
+    ball = as_ball(ball, allow_none=True, single=True)
+    q, qd, qdd = as_coordinates(q), as_coordinates(qd, "qd", "m/s, rad/s"), as_coordinates(qdd, "qdd", "m/s^2, rad/s^2")
+    if not q.shape == qd.shape == qdd.shape:
+        raise ValueError(f"q, qd, qdd: expected equal shapes (12,) or (T, 12), got {q.shape}, {qd.shape}, {qdd.shape}")
+    if q.ndim > 2:
+        return jax.vmap(lambda a, b, c: inverse_dynamics(arm, a, b, c, ball, method=method, gravity=gravity))(q, qd, qdd)
     q_t, timed = _as_time_last(q)
     qd_t, _ = _as_time_last(qd)
     qdd_t, _ = _as_time_last(qdd)
@@ -456,6 +468,9 @@ def mass_matrix(arm: ArmModel, q, ball=None, *, method: str = "trace"):
     tau is linear in qdd with slope M (no gravity, zero velocity), so M is its
     Jacobian with respect to qdd.
     """
+    q = as_coordinates(q)
+    if q.ndim != 1:
+        raise ValueError(f"q: expected one pose of shape (12,) [m, rad], got shape {q.shape}")
     zero = jnp.zeros_like(q)
     f = lambda a: inverse_dynamics(arm, q, zero, a, ball, method=method, gravity=jnp.zeros(3, dtype=q.dtype))  # noqa: E731
     return jax.jacfwd(f)(zero)
@@ -468,6 +483,10 @@ def energy(arm: ArmModel, q, qd, ball=None, gravity=None):
     (paper's pseudo-inertia form). Args (12,) or (T, 12). Used as a test
     reference (energy balance tau . qd = dE/dt).
     """
+    arm, ball = check_arm(arm), as_ball(ball, allow_none=True, single=True)
+    q, qd = as_coordinates(q), as_coordinates(qd, "qd", "m/s, rad/s")
+    if q.shape != qd.shape or q.ndim > 2:
+        raise ValueError(f"q, qd: expected equal shapes (12,) or (T, 12), got {q.shape}, {qd.shape}")
     q_t, timed = _as_time_last(q)
     qd_t, _ = _as_time_last(qd)
     dtype = q_t.dtype

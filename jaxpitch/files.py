@@ -19,7 +19,9 @@ def atomic_write_with(path, write, suffix: str = "") -> str:
 
     The temporary file is created with mode 0o666 minus the umask (as a plain
     open would), named ``.<name>.<random>.tmp<suffix>`` in the same folder (so
-    the replace is atomic), and removed if writing fails.
+    the replace is atomic), and removed if writing fails. An OSError while
+    writing (a full disk, a read-only folder) is re-raised naming ``path``: the
+    earlier file at ``path``, if any, is left as it was.
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
@@ -38,9 +40,11 @@ def atomic_write_with(path, write, suffix: str = "") -> str:
     try:
         write(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.remove(tmp)
+        if isinstance(e, OSError) and e.errno is not None:
+            raise OSError(e.errno, f"{e.strerror}; {path} was not written", path) from e
         raise
     return path
 

@@ -13,8 +13,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxpitch import model as _model
+from jaxpitch.balls import as_ball
 from jaxpitch.model import ArmModel
 
 # Mirror in the world x-z plane (left-handed thrower): S = diag(1, -1, 1).
@@ -91,6 +93,34 @@ def chain(arm: ArmModel, q_t: jax.Array) -> Chain:
     return Chain(rot, pos, axis, axis_point)
 
 
+def as_coordinates(x, name: str = "q", unit: str = "m, rad"):
+    """``x`` as a float JAX array of shape (12,), (T, 12) or (..., T, 12).
+
+    Lists and integer arrays become floats. Raises ValueError naming the argument,
+    its unit and the shapes accepted for anything else (a scalar, a wrong last axis).
+    """
+    if not hasattr(x, "shape"):
+        try:
+            x = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name}: expected an array [{unit}] of shape (12,) or (T, 12), got {x!r}") from None
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(float)
+    n = _model.N_JOINTS
+    if x.ndim == 0 or x.shape[-1] != n:
+        raise ValueError(f"{name}: expected joint values [{unit}] of shape ({n},) or (T, {n}) (leading batch axes "
+                         f"are mapped over), got shape {tuple(x.shape)}")
+    return x
+
+
+def check_arm(arm, name: str = "arm") -> ArmModel:
+    """``arm`` if it is an :class:`ArmModel`, else TypeError naming the argument."""
+    if not isinstance(arm, ArmModel):
+        raise TypeError(f"{name}: expected an ArmModel (jaxpitch.default_arm()), got {type(arm).__name__}")
+    return arm
+
+
 def _as_time_last(q):
     """(12,) or (T, 12) -> ((12, T), had_time_axis)."""
     q = jnp.asarray(q)
@@ -136,8 +166,16 @@ def forward_kinematics(arm: ArmModel, q, ball=None) -> Pose:
       ball: optional :class:`jaxpitch.balls.Ball`; gives ``ball_centre``.
     Returns:
       :class:`Pose`, time first. A left-handed arm is mirrored in the world
-      x-z plane (T' = S T S, S = diag(1, -1, 1)).
+      x-z plane (T' = S T S, S = diag(1, -1, 1)). Leading batch axes of q,
+      (B, T, 12), are mapped over and lead every output.
+    Raises:
+      ValueError / TypeError naming ``q``, ``arm`` or ``ball``.
     """
+    arm = check_arm(arm)
+    ball = as_ball(ball, allow_none=True, single=True)
+    q = as_coordinates(q)
+    if q.ndim > 2:
+        return jax.vmap(lambda qq: forward_kinematics(arm, qq, ball))(q)
     q_t, timed = _as_time_last(q)
     c = chain(arm, q_t)
     pts = _points_time_last(arm, c, ball)
@@ -177,10 +215,14 @@ def point_kinematics(arm: ArmModel, q, qd, qdd, ball=None) -> PointMotion:
     """Positions, velocities and accelerations of the key points from (q, qd, qdd).
 
     Args:
-      q: [m, rad], qd: [m/s, rad/s], qdd: [m/s^2, rad/s^2], each (12,) or (T, 12).
+      q: [m, rad], qd: [m/s, rad/s], qdd: [m/s^2, rad/s^2], each (12,) or (T, 12)
+        (equal shapes; leading batch axes are mapped over by forward_kinematics).
     Velocity v = J qd and acceleration a = J qdd + (dJ/dt) qd, computed exactly by
     nested forward-mode differentiation (jax.jvp) of the forward kinematics.
     """
+    q, qd, qdd = as_coordinates(q), as_coordinates(qd, "qd", "m/s, rad/s"), as_coordinates(qdd, "qdd", "m/s^2, rad/s^2")
+    if not q.shape == qd.shape == qdd.shape:
+        raise ValueError(f"q, qd, qdd: expected equal shapes, got {q.shape}, {qd.shape}, {qdd.shape}")
 
     def points(qq):
         pose = forward_kinematics(arm, qq, ball)

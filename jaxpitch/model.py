@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
+from jaxpitch.checks import FieldSpec, check_fields, require_float64, validated_pytree
 
 N_JOINTS = 12
 #: Frames carrying the humerus, forearm and hand (paper eq. 1: T_7, T_9, T_11).
@@ -82,7 +83,6 @@ def _inertia_matrix(entries) -> np.ndarray:
     return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]], dtype=float)
 
 
-@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ArmModel:
     """Constants of the 12-DOF arm: geometry, D-H table, segments (a frozen pytree).
@@ -118,10 +118,32 @@ class ArmModel:
     stature: jax.Array
     handedness: str = dataclasses.field(default="right", metadata=dict(static=True))
 
+    def __post_init__(self):
+        """Check every field (see :mod:`jaxpitch.checks`): ValueError naming ``ArmModel.<field>`` and its unit."""
+        check_fields(self, _ARM_FIELD_SPECS)
+        if self.handedness not in ("right", "left"):
+            raise ValueError(f"ArmModel.handedness: expected 'right' or 'left', got {self.handedness!r}")
+
     @property
     def mirrored(self) -> bool:
         """True for a left-handed thrower (outputs mirrored in the x-z plane)."""
         return self.handedness == "left"
+
+
+#: What each field of :class:`ArmModel` must hold (one arm; a batch adds leading axes alike).
+_ARM_FIELD_SPECS = {
+    "trunk_offset": FieldSpec("m", (3,), "any", "hip-to-shoulder offset"),
+    "dh": FieldSpec("m, rad", (N_JOINTS - 5, 4), "any", "Denavit-Hartenberg table (a, alpha, d, offset)"),
+    "masses": FieldSpec("kg", (len(BODY_FRAMES),), "positive", "segment mass"),
+    "coms": FieldSpec("m", (len(BODY_FRAMES), 3), "any", "centre of mass"),
+    "inertias": FieldSpec("kg m^2", (len(BODY_FRAMES), 3, 3), "any", "inertia matrix"),
+    "hand_end": FieldSpec("m", (3,), "any", "hand end point"),
+    "grip_point": FieldSpec("m", (3,), "any", "grip point"),
+    "palm_normal": FieldSpec("-", (3,), "any", "palm normal"),
+    "ball_axes": FieldSpec("-", (3, 3), "any", "ball-frame rotation"),
+    "stature": FieldSpec("m", (), "positive", "stature"),
+}
+validated_pytree(tuple(_ARM_FIELD_SPECS), ("handedness",))(ArmModel)
 
 
 def dh_transform(a, alpha, d, theta):
@@ -152,10 +174,15 @@ def fixed_transforms(arm: ArmModel) -> jax.Array:
 
 
 def _zero_pose_rotations(dh: np.ndarray) -> list[np.ndarray]:
-    """World rotation of frames 4..11 at the zero pose (numpy, construction only)."""
+    """World rotation of frames 4..11 at the zero pose (numpy float64, construction only).
+
+    The rotation part of :func:`dh_transform`, Rz(theta) Rx(alpha), in numpy so
+    that it is float64 whatever JAX's settings.
+    """
     rots = [np.eye(3)]
-    for a, alpha, d, off in dh:
-        rots.append(rots[-1] @ np.asarray(dh_transform(a, alpha, d, off))[:3, :3])
+    for _a, alpha, _d, off in dh:
+        ct, st, ca, sa = math.cos(off), math.sin(off), math.cos(alpha), math.sin(alpha)
+        rots.append(rots[-1] @ np.array([[ct, -st * ca, st * sa], [st, ct * ca, -ct * sa], [0.0, sa, ca]]))
     return rots  # index 0 -> frame 4, index k -> frame 4 + k
 
 
@@ -169,9 +196,16 @@ def default_arm(stature: float = presets.DE_LEVA_STATURE, handedness: str = "rig
       handedness: "right" (default) or "left" (mirror image, same q).
     Raises:
       ValueError: non-positive or non-finite stature, unknown handedness.
+      jaxpitch.checks.Float64Error: JAX's float64 is off (the message says how to enable it).
     """
-    if not (isinstance(stature, (int, float)) and math.isfinite(stature) and stature > 0):
+    require_float64("default_arm")
+    try:
+        ok = np.ndim(stature) == 0 and not isinstance(stature, (bool, np.bool_, str)) and math.isfinite(float(stature))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or float(stature) <= 0:
         raise ValueError(f"stature: expected a positive finite height in m, got {stature!r}")
+    stature = float(stature)
     if handedness not in ("right", "left"):
         raise ValueError(f"handedness: expected 'right' or 'left', got {handedness!r}")
     s = stature / presets.DE_LEVA_STATURE

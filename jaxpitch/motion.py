@@ -15,22 +15,46 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
+from jaxpitch.checks import FieldSpec, check_fields, has_values, require_float64, validated_pytree
 
 N_JOINTS = 12
 
 
-@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Motion:
     """A motion on a uniform time grid (a frozen pytree).
 
     Attributes:
       t: sample times [s] (N,), uniform spacing, N >= 5.
-      q: joint coordinates [m, rad] (N, 12).
+      q: joint coordinates [m, rad] (N, 12); a batch of motions on one grid may
+        carry leading axes (B, N, 12).
+
+    Construction checks concrete values (finite, the grid uniform and increasing,
+    the shapes): ValueError naming ``Motion.t`` or ``Motion.q``. JAX's own
+    rebuilding (jit, vmap, tree.map) skips the checks (:mod:`jaxpitch.checks`).
     """
 
     t: jax.Array
     q: jax.Array
+
+    def __post_init__(self):
+        """Check the fields; see the class docstring."""
+        check_fields(self, {"t": FieldSpec("s", (), "any", "time")})  # coerces; shape below
+        object.__setattr__(self, "q", _coerce_q(self.q))
+        t_shape, q_shape = np.shape(self.t), np.shape(self.q)
+        if len(t_shape) != 1 or t_shape[0] < 5:
+            raise ValueError(f"Motion.t: expected a 1-D time grid [s] of at least 5 samples, got shape {t_shape}")
+        if len(q_shape) < 2 or q_shape[-2:] != (t_shape[0], N_JOINTS):
+            raise ValueError(f"Motion.q: expected joint coordinates [m, rad] of shape (N, {N_JOINTS}) with "
+                             f"N = len(t) = {t_shape[0]} (leading batch axes allowed), got shape {q_shape}")
+        if has_values(self.t):
+            check_grid(self.t, "Motion.t")
+        if has_values(self.q):
+            q = np.asarray(self.q)
+            if not np.all(np.isfinite(q)):
+                bad = np.argwhere(~np.isfinite(q))[0]
+                raise ValueError(f"Motion.q: expected finite joint coordinates [m, rad], got a non-finite value "
+                                 f"at index {tuple(int(i) for i in bad)} (sample, joint last)")
 
     @property
     def dt(self):
@@ -46,6 +70,23 @@ class Motion:
     def qdd(self):
         """Joint accelerations [m/s^2, rad/s^2] (N, 12), by :func:`derivatives`."""
         return derivatives(self.q, self.dt)[1]
+
+
+validated_pytree(("t", "q"), ())(Motion)
+
+
+def _coerce_q(q):
+    """q as a float array (lists and integer arrays become float64)."""
+    if isinstance(q, (list, tuple)) or (isinstance(q, np.ndarray) and not np.issubdtype(q.dtype, np.floating)):
+        try:
+            return np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"Motion.q: expected an array of numbers [m, rad], got {type(q).__name__}") from None
+    if isinstance(q, jax.Array) and not jnp.issubdtype(q.dtype, jnp.floating):
+        return q.astype(float)
+    if not hasattr(q, "shape"):
+        raise TypeError(f"Motion.q: expected an array [m, rad] of shape (N, {N_JOINTS}), got {q!r}")
+    return q
 
 
 def derivatives(q, dt, axis: int = 0):
@@ -172,8 +213,10 @@ def make_motion(t, q) -> Motion:
     """A validated :class:`Motion` from a time grid and coordinates.
 
     Args: t: [s] (N,), uniform; q: [m, rad] (N, 12), finite.
-    Raises: ValueError naming ``t`` or ``q`` and what was expected.
+    Raises: ValueError naming ``t`` or ``q`` and what was expected; Float64Error
+    when JAX's float64 is off.
     """
+    require_float64("make_motion")
     check_grid(t, "t")
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != N_JOINTS or q.shape[0] != np.asarray(t).size:
@@ -254,6 +297,7 @@ def default_motion(arm=None, t=None) -> Motion:
         :func:`paper_grid`.
     """
     del arm
+    require_float64("default_motion")
     t = paper_grid() if t is None else np.asarray(t, dtype=float)
     check_grid(t, "t")
     q = np.zeros((t.size, N_JOINTS))

@@ -35,6 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import bfgs
+from jaxpitch.balls import as_ball
+from jaxpitch.checks import require_float64
+from jaxpitch.kinematics import check_arm
 from jaxpitch.motion import Motion
 from jaxpitch.objective import (
     Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, terms_of_arm,
@@ -270,16 +273,42 @@ def optimize(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfig(
     """Optimise theta5..theta11 of ``motion`` for ``ball`` (paper Figure 3).
 
     Args:
-      arm: the model; motion: the initial motion (N samples); ball: one ball
-        (vmap this function over a stacked batch of balls for several).
+      arm: the model (:class:`~jaxpitch.model.ArmModel`, one arm).
+      motion: the initial motion, one :class:`~jaxpitch.motion.Motion` with q (N, 12).
+      ball: one :class:`~jaxpitch.balls.Ball` or a Table 2 name ("baseball");
+        vmap this function over a stacked batch of balls (or of motions) for several.
       config: :class:`OptimizeConfig`.
     Returns:
-      :class:`Result`. Failures are status codes, never exceptions.
+      :class:`Result`. Failures of the optimisation are status codes, never exceptions.
+    Raises:
+      TypeError / ValueError naming the argument for wrong types or shapes (checked
+      before any work; jit- and vmap-safe), Float64Error when JAX's float64 is off.
     """
+    arm, motion, ball = check_inputs(arm, motion, ball, "optimize")
+    if not isinstance(config, OptimizeConfig):
+        raise TypeError(f"config: expected an OptimizeConfig, got {type(config).__name__}")
     state = jax.lax.while_loop(lambda s: ~outer_terminate(s, config),
                                lambda s: outer_step(arm, motion.t, ball, s, config),
                                outer_init(arm, motion, ball, config))
     return result(state)
+
+
+def check_inputs(arm, motion, ball, where: str):
+    """(arm, motion, ball) checked for :func:`optimize` and :func:`check_stationary`.
+
+    A ball name becomes its Ball; one arm, one motion (q of shape (N, 12)) and one
+    ball are required (vmap for batches); float64 must be on.
+    """
+    require_float64(where)
+    arm = check_arm(arm)
+    if not isinstance(motion, Motion):
+        raise TypeError(f"motion: expected a Motion (jaxpitch.make_motion(t, q)), got {type(motion).__name__}")
+    if jnp.ndim(motion.q) != 2:
+        raise ValueError(f"motion.q: expected one motion of shape (N, 12) [m, rad], got shape {jnp.shape(motion.q)}; "
+                         "map over a batch of motions with jax.vmap")
+    if jnp.ndim(arm.stature) != 0:
+        raise ValueError(f"arm: expected one ArmModel, got a batch {jnp.shape(arm.stature)}; map with jax.vmap")
+    return arm, motion, as_ball(ball, single=True)
 
 
 class StationarityCheck(NamedTuple):
@@ -331,8 +360,10 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
     ``agrees`` (both relative to |E|).
 
     Args: arm; motion: the returned motion; ball; weights: W0..W4 (5,) of its
-    inner loop; settings; n_random; seed; step [rad].
+    inner loop; settings; n_random; seed; step [rad]. Inputs are checked as by
+    :func:`optimize` (a ball may be given by its Table 2 name).
     """
+    arm, motion, ball = check_inputs(arm, motion, ball, "check_stationary")
     args = make_args(arm, ball, motion, settings, weights=weights)
     n = n_params(args)
     e = lambda y: objective(y, args)[0]  # noqa: E731

@@ -10,7 +10,7 @@ import pytest
 from scipy.special import beta
 
 from jaxpitch import balls, presets
-from jaxpitch.balls import BALLS, Ball, make_ball
+from jaxpitch.balls import BALLS, Ball, make_ball, stack_balls
 
 #: Agreement with Table 2 (printed to 4-5 significant figures) [relative].
 TABLE2_RTOL = 5e-3
@@ -180,3 +180,23 @@ def test_stack_balls_and_vmap():
     np.testing.assert_allclose(stacked.mass, [0.1, 0.2])
     with pytest.raises(ValueError, match="balls"):
         balls.stack_balls([])
+
+
+def test_one_compilation_serves_every_ball():
+    """Names and shapes are labels outside the pytree structure: jit traces once for the 8 balls."""
+    import jax
+
+    traces = []
+
+    @jax.jit
+    def f(ball):
+        traces.append(1)
+        return ball.mass * ball.radius
+
+    for b in BALLS.values():
+        f(b)
+    assert len(traces) == 1
+    # balls of different names and shapes stack by tree.map too; JAX's rebuilt Ball carries no label
+    stacked = jax.tree.map(lambda *x: jax.numpy.stack(x), *BALLS.values())
+    assert stacked.mass.shape == (8,) and stacked.name is None
+    assert stack_balls(BALLS).name == tuple(BALLS)  # stack_balls keeps the labels

@@ -201,8 +201,10 @@ def test_left_arm_has_the_same_torques():
 
 def test_bad_shapes_and_method_raise():
     arm = default_arm()
-    with pytest.raises(ValueError, match="q, qd, qdd"):
+    with pytest.raises(ValueError, match=r"qd: expected joint values \[m/s, rad/s\] of shape \(12,\)"):
         inverse_dynamics(arm, jnp.zeros(12), jnp.zeros(11), jnp.zeros(12))
+    with pytest.raises(ValueError, match="q, qd, qdd: expected equal shapes"):
+        inverse_dynamics(arm, jnp.zeros(12), jnp.zeros((2, 12)), jnp.zeros(12))
     with pytest.raises(ValueError, match="method"):
         inverse_dynamics(arm, jnp.zeros(12), jnp.zeros(12), jnp.zeros(12), method="euler")
 

@@ -132,3 +132,171 @@ def test_outputs_of_balls_no_longer_in_the_run_are_removed(tmp_path):
     assert gone == sorted(p.format(n) for p in sweep_balls.PER_BALL_OUTPUTS for n in ("tennis", "basketball"))
     assert sorted(os.listdir(tmp_path)) == sorted(["hand_acceleration.png"] + [p.format("golf") for p in
                                                                                 sweep_balls.PER_BALL_OUTPUTS])
+
+
+# --------------------------------------------------------------------------------------------
+# The library (item 4): every bad construction or call raises an error naming the field or
+# argument (and the unit where there is one), never a raw broadcasting/Index/Attribute error.
+# --------------------------------------------------------------------------------------------
+def _library_cases():
+    import dataclasses
+
+    import numpy as np
+
+    import jaxpitch as jp
+
+    arm, b = jp.default_arm(), jp.BALLS["baseball"]
+    m = jp.default_motion()
+    z = np.zeros(12)
+    t10 = np.arange(10) * 0.01
+    return [
+        ("Ball(mass=-1) by replace", lambda: dataclasses.replace(b, mass=-1.0), ValueError, "Ball.mass: expected a positive mass [kg]"),
+        ("Ball radius zero", lambda: dataclasses.replace(b, radius=0.0), ValueError, "Ball.radius: expected a positive"),
+        ("Ball NaN mass", lambda: dataclasses.replace(b, mass=float("nan")), ValueError, "Ball.mass: expected a finite mass [kg]"),
+        ("Ball wrong shape", lambda: dataclasses.replace(b, inertia=np.eye(2)), ValueError, "Ball.inertia: expected inertia matrix [kg m^2] of shape (3, 3)"),
+        ("Ball unknown shape", lambda: dataclasses.replace(b, shape="cube"), ValueError, "Ball.shape: expected one of"),
+        ("Ball string mass", lambda: dataclasses.replace(b, mass="heavy"), TypeError, "Ball.mass: expected a number"),
+        ("make_ball negative", lambda: jp.make_ball("x", -1.0, 0.05), ValueError, "mass"),
+        ("ArmModel negative mass", lambda: dataclasses.replace(arm, masses=np.array([2.0, -1.0, 0.5])), ValueError, "ArmModel.masses: expected a positive segment mass [kg]"),
+        ("ArmModel NaN length", lambda: dataclasses.replace(arm, dh=np.full((7, 4), np.nan)), ValueError, "ArmModel.dh: expected a finite"),
+        ("ArmModel handedness", lambda: dataclasses.replace(arm, handedness="both"), ValueError, "ArmModel.handedness"),
+        ("default_arm(np.float32) works, -1 does not", lambda: jp.default_arm(np.float32(-1.8)), ValueError, "stature: expected a positive finite height in m"),
+        ("Motion NaN", lambda: jp.Motion(t=t10, q=np.full((10, 12), np.nan)), ValueError, "Motion.q: expected finite joint coordinates [m, rad]"),
+        ("Motion wrong q", lambda: jp.Motion(t=t10, q=np.zeros((10, 11))), ValueError, "Motion.q: expected joint coordinates [m, rad] of shape (N, 12)"),
+        ("Motion non-uniform t", lambda: jp.Motion(t=t10 ** 2, q=np.zeros((10, 12))), ValueError, "Motion.t: expected a uniform grid"),
+        ("Motion too short", lambda: jp.Motion(t=t10[:3], q=np.zeros((3, 12))), ValueError, "Motion.t: expected a 1-D time grid [s] of at least 5"),
+        ("inverse_dynamics scalar", lambda: jp.inverse_dynamics(arm, 1.0, 1.0, 1.0), ValueError, "q: expected joint values [m, rad] of shape (12,)"),
+        ("inverse_dynamics shapes differ", lambda: jp.inverse_dynamics(arm, z, z[None], z), ValueError, "q, qd, qdd: expected equal shapes"),
+        ("inverse_dynamics bad ball name", lambda: jp.inverse_dynamics(arm, z, z, z, "footbal"), ValueError, "ball: expected a Ball or one of the Table 2 names"),
+        ("inverse_dynamics ball type", lambda: jp.inverse_dynamics(arm, z, z, z, 0.145), TypeError, "ball: expected a Ball, a Table 2 ball name or None"),
+        ("inverse_dynamics ball batch", lambda: jp.inverse_dynamics(arm, z, z, z, jp.stack_balls(jp.BALLS)), ValueError, "ball: expected one Ball, got a batch"),
+        ("inverse_dynamics arm", lambda: jp.inverse_dynamics("arm", z, z, z), TypeError, "arm: expected an ArmModel"),
+        ("forward_kinematics wrong axis", lambda: jp.forward_kinematics(arm, np.zeros((4, 13))), ValueError, "q: expected joint values [m, rad] of shape (12,)"),
+        ("optimize motion type", lambda: jp.optimize(arm, np.zeros((301, 12)), b), TypeError, "motion: expected a Motion"),
+        ("optimize ball batch", lambda: jp.optimize(arm, m, jp.stack_balls(jp.BALLS)), ValueError, "ball: expected one Ball, got a batch"),
+        ("optimize unknown ball", lambda: jp.optimize(arm, m, "cricket"), ValueError, "ball: expected a Ball or one of the Table 2 names"),
+        ("optimize config", lambda: jp.optimize(arm, m, b, config={"max_outer": 1}), TypeError, "config: expected an OptimizeConfig"),
+    ]
+
+
+@pytest.mark.parametrize("case", range(len(_library_cases())), ids=[c[0] for c in _library_cases()])
+def test_library_bad_inputs_raise_named_errors(case):
+    _, call, kind, needle = _library_cases()[case]
+    with pytest.raises(kind) as e:
+        call()
+    assert needle in str(e.value), str(e.value)
+
+
+def test_float64_off_is_explained_not_an_assertion():
+    """Without float64, the model's constructors say how to enable it (a fresh process: the config is global)."""
+    code = ("import jaxpitch as jp\n"
+            "for f in (jp.default_arm, jp.default_motion, lambda: jp.optimize(None, None, None)):\n"
+            "    try:\n        f()\n    except Exception as e:\n        print(type(e).__name__, '|', e)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120,
+                       env={**os.environ, "JAX_ENABLE_X64": "0"})
+    lines = p.stdout.strip().splitlines()
+    assert len(lines) == 3, p.stdout + p.stderr
+    for line, where in zip(lines, ("default_arm", "default_motion", "optimize")):
+        assert line.startswith(f"Float64Error | {where}: jaxpitch needs float64"), line
+        assert "jax.config.update('jax_enable_x64', True)" in line and "JAX_ENABLE_X64=1" in line
+
+
+def test_a_full_disk_names_the_file_and_keeps_the_old_one(tmp_path, capsys):
+    """ENOSPC while writing: the error names the output, the earlier file is intact, no temporary is left."""
+    import errno
+
+    from experiments.cli import EXIT_BAD_INPUT, run_guarded
+    from jaxpitch.files import atomic_write_text, atomic_write_with
+
+    target = tmp_path / "table3.csv"
+    atomic_write_text(target, "old,complete\n")
+
+    def full_disk(tmp):
+        with open(tmp, "w") as fh:
+            fh.write("half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(OSError) as e:
+        atomic_write_with(target, full_disk)
+    assert e.value.errno == errno.ENOSPC and str(target) in str(e.value) and "was not written" in str(e.value)
+    assert target.read_text() == "old,complete\n" and os.listdir(tmp_path) == ["table3.csv"]
+    # through a command's guard: one line naming the file, exit status 2
+    rc = run_guarded("sweep_balls", lambda a: atomic_write_with(target, full_disk), None)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == EXIT_BAD_INPUT and len(err) == 1 and str(target) in err[0] and "No space left" in err[0]
+
+
+# --------------------------------------------------------------------------------------------
+# kill -9 of the real main job, then --resume: outputs bitwise equal to an uninterrupted run.
+# --------------------------------------------------------------------------------------------
+#: Small settings that still run 3 outer iterations (none converges in 200 BFGS iterations), with
+#: a Table 2 ball and a custom one; each outer iteration takes ~0.3 s per ball here, so a SIGKILL
+#: sent on reading the progress line lands inside the next one.
+KILL_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "6", "--max-iter", "200",
+             "--max-outer", "3", "--no-animation"]
+CACHE = ROOT / ".pytest_cache" / "jaxpitch-xla"  # the compiled programs of tests/test_sweep.py's runs
+
+
+def _sweep(out, *extra, kill_on=None):
+    """Run the main job; with ``kill_on``, SIGKILL it when a stdout line starts so (indent ignored). Returns (rc, stdout, stderr)."""
+    import signal
+
+    env = {**os.environ, "JAXPITCH_CACHE_DIR": str(CACHE), "PYTHONUNBUFFERED": "1"}
+    p = subprocess.Popen([sys.executable, "-m", "experiments.sweep_balls", *KILL_ARGS, *extra, "--out", str(out)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    lines = []
+    for line in p.stdout:
+        lines.append(line)
+        if kill_on and line.strip().startswith(kill_on):
+            p.send_signal(signal.SIGKILL)
+            break
+    out_rest, err = p.communicate(timeout=300)
+    return p.wait(), "".join(lines) + out_rest, err
+
+
+def _outputs(folder):
+    """What must be bitwise equal: the data files (timings taken out) and the list of files."""
+    import json
+
+    import numpy as np
+
+    with np.load(folder / "motions.npz") as f:
+        arrays = {k: (f[k].dtype.str, f[k].shape, f[k].tobytes()) for k in f.files}
+    summary = json.loads((folder / "summary.json").read_text())
+    summary.pop("optimisation_seconds")
+    report = [ln for ln in (folder / "report.md").read_text().splitlines() if "Optimisation" not in ln]
+    return dict(arrays=arrays, summary=summary, report=report, table3=(folder / "table3.csv").read_bytes(),
+                files=sorted(p.name for p in folder.iterdir() if not p.name.startswith("checkpoint")))
+
+
+def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path):
+    import csv
+    import json
+
+    ref, run = tmp_path / "uninterrupted", tmp_path / "killed"
+    rc, out, err = _sweep(ref)
+    # the uninterrupted run: 200 BFGS iterations reach no optimum; outputs written, the exit status says so
+    assert rc == 3, err
+    errors = [ln for ln in err.strip().splitlines() if ln.startswith("sweep_balls: error")]
+    assert len(errors) == 1 and "did not converge" in errors[0] and "golf (max_iterations)" in errors[0], err
+    with open(ref / "table3.csv") as f:
+        assert [r["ball"] for r in csv.DictReader(f)] == ["golf", "medicine"]
+    s = json.loads((ref / "summary.json").read_text())
+    assert not s["all_converged"] and [b["outer_iterations"] for b in s["balls"].values()] == [3, 3]
+    assert "Not converged: golf, medicine" in (ref / "report.md").read_text()
+
+    # kill -9 right after the first checkpoint: nothing but the checkpoint (and no temporary) is left
+    rc, out, _ = _sweep(run, kill_on="outer 1/3")
+    assert rc == -9 and "outer 2/3" not in out
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoint.npz"]
+    # resume, killed again while it writes the figures
+    rc, out, _ = _sweep(run, "--resume", kill_on="analysing and plotting")
+    assert rc == -9 and "resuming from" in out and "1 outer iteration(s) done" in out and "outer 2/3" in out
+    (run / ".hand_jerk.0123abcd.tmp.png").write_bytes(b"half a png")  # as a kill inside a write leaves one
+    # resume once more: the finished checkpoint is reused, the outputs are written, nothing stale is left
+    rc, out, err = _sweep(run, "--resume")
+    assert rc == 3 and "3 outer iteration(s) done" in out and "outer 3/3" not in out, err
+    assert not [p for p in run.iterdir() if ".tmp" in p.name]
+    a, b = _outputs(ref), _outputs(run)
+    for key in a:
+        assert a[key] == b[key], key

@@ -179,5 +179,10 @@ def test_ball_flight_errors_name_the_argument(kwargs, match):
 def test_ball_flight_rejects_a_batch_and_negative_drag():
     with pytest.raises(ValueError, match=r"ball: expected a single Ball"):
         ball_flight(stack_balls(BALLS), P0, V0)
-    with pytest.raises(ValueError, match=r"ball.linear_drag"):
-        ball_flight(_with_drag(BALLS["golf"], -0.01), P0, V0)
+    with pytest.raises(ValueError, match=r"Ball.linear_drag: expected a non-negative"):  # at construction
+        _with_drag(BALLS["golf"], -0.01)
+    # a Ball rebuilt by JAX (tree.map skips the constructor's checks) is still caught by ball_flight
+    golf = BALLS["golf"]
+    negative = jax.tree.map(lambda x: -x if x is golf.linear_drag else x, golf)
+    with pytest.raises(ValueError, match=r"ball.linear_drag: expected a non-negative"):
+        ball_flight(negative, P0, V0)

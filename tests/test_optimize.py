@@ -36,7 +36,9 @@ def setup():
 @pytest.fixture(scope="module")
 def baseball_result(setup):
     arm, m = setup
-    return jax.jit(lambda b: optimize(arm, m, b, CONFIG))(BALLS["baseball"])
+    # jit over optimize itself, the arm, the motion and the ball traced arguments (issue 13: the
+    # motion as an argument used to raise TracerArrayConversionError)
+    return jax.jit(optimize, static_argnames="config")(arm, m, BALLS["baseball"], config=CONFIG)
 
 
 def test_converges_to_a_verified_stationary_point(setup, baseball_result):
@@ -102,11 +104,12 @@ def test_host_loop_of_the_pieces_equals_optimize(setup, baseball_result):
     """outer_init / outer_step / outer_terminate from Python (the sweep's way) = optimize's while_loop."""
     arm, m = setup
     ball = BALLS["baseball"]
-    step = jax.jit(lambda s: outer_step(arm, m.t, ball, s, CONFIG))
+    # arm, grid and ball traced arguments, as in baseball_result (closure constants round differently)
+    step = jax.jit(lambda a, t, b, s: outer_step(a, t, b, s, CONFIG))
     s = outer_init(arm, m, ball, CONFIG)
     n = 0
     while not bool(outer_terminate(s, CONFIG)):
-        s = step(s)
+        s = step(arm, m.t, ball, s)
         n += 1
     r = result(s)
     assert n == int(baseball_result.outer_iterations) == int(r.outer_iterations)
@@ -114,7 +117,7 @@ def test_host_loop_of_the_pieces_equals_optimize(setup, baseball_result):
     np.testing.assert_array_equal(np.asarray(r.iterations), np.asarray(baseball_result.iterations))
     np.testing.assert_allclose(np.asarray(r.q), np.asarray(baseball_result.q), rtol=0, atol=1e-9)
     # a terminated state is left as it is
-    again = step(s)
+    again = step(arm, m.t, ball, s)
     for a, b in zip(jax.tree.leaves(again), jax.tree.leaves(s)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # and the state survives a round trip through plain arrays (the checkpoint's form)
@@ -144,9 +147,10 @@ def test_vmapped_over_balls_each_member_stops_on_its_own(setup, baseball_result)
     converge, the baseball to the optimum it reaches alone.
     """
     arm, m = setup
-    nan_ball = dataclasses.replace(BALLS["golf"], mass=jnp.asarray(jnp.nan))
-    balls = stack_balls([BALLS["baseball"], BALLS["basketball"], nan_ball])
-    r = jax.jit(jax.vmap(lambda b: optimize(arm, m, b, CONFIG)))(balls)
+    # Ball(mass=nan) is refused at construction; a ball rebuilt by JAX (tree.map) is not checked
+    good = stack_balls([BALLS["baseball"], BALLS["basketball"], BALLS["golf"]])
+    balls = jax.tree.map(lambda x: x.at[2].set(jnp.nan) if x is good.mass else x, good)
+    r = jax.jit(jax.vmap(lambda a, mm, b: optimize(a, mm, b, CONFIG), in_axes=(None, None, 0)))(arm, m, balls)
     assert [status_name(s) for s in r.status] == ["converged", "converged", "nonfinite"]
     assert [bool(c) for c in r.converged] == [True, True, False]
     assert int(r.outer_iterations[2]) == 1

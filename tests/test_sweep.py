@@ -92,22 +92,7 @@ def test_resume_continues_from_the_checkpoint(quick_run):
     assert (out / "table3.csv").is_file()
 
 
-def test_custom_ball_and_subset_and_an_unconverged_run_exits_non_zero(tmp_path):
-    p = run("--balls", "golf", "--ball", "medicine:1.0:0.10", "--max-iter", "3", "--n-basis", "6",
-            "--max-outer", "1", "--no-animation", "--out", str(tmp_path))
-    # 3 BFGS iterations reach no optimum: the outputs are written, the exit status says so in one line
-    assert p.returncode == 3, p.stderr
-    err = [ln for ln in p.stderr.strip().splitlines() if ln.startswith("sweep_balls: error")]
-    assert len(err) == 1 and "did not converge" in err[0] and "golf (max_iterations)" in err[0]
-    # 3 BFGS iterations leave implausible torques: flagged, one line per ball (the report says it too)
-    flagged = [ln for ln in p.stderr.strip().splitlines() if ln.startswith("sweep_balls: warning")]
-    assert all("outside physical ranges" in ln for ln in flagged)
-    assert "## Plausibility" in (tmp_path / "report.md").read_text()
-    with open(tmp_path / "table3.csv") as f:
-        assert [r["ball"] for r in csv.DictReader(f)] == ["golf", "medicine"]
-    s = json.loads((tmp_path / "summary.json").read_text())
-    assert not s["all_converged"] and s["balls"]["golf"]["status"] == "max_iterations"
-    assert "Not converged: golf, medicine" in (tmp_path / "report.md").read_text()
+# A custom ball, a subset and an unconverged run (exit status 3): tests/test_faults.py's kill -9 test.
 
 
 def test_malformed_motion_file_fails_in_one_line(tmp_path):
