@@ -33,6 +33,12 @@ import numpy as np  # noqa: E402
 
 from experiments.cli import ArgumentParser, run_guarded  # noqa: E402
 from jaxpitch import bfgs, presets  # noqa: E402
+from jaxpitch.model import ARM, JOINT_INDEX, N_TRUNK  # noqa: E402
+from jaxpitch.objective import ARM_COORDINATES, TERM_NAMES  # noqa: E402
+
+#: Columns of peak_torque (theta5..11) summed up in report.md as elbow and wrist.
+_ELBOW = [JOINT_INDEX[n] - N_TRUNK for n in ("elbow_flexion", "forearm_pronation")]
+_WRIST = [JOINT_INDEX[n] - N_TRUNK for n in ("wrist_ulnar_deviation", "wrist_extension")]
 
 QUICK = dict(n_basis=12, max_iter=15, max_outer=1)
 FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
@@ -337,8 +343,8 @@ def _run(args) -> int:
         summary["balls"][n] = {
             **solver[n],
             "objective": float(res["value"][i]),
-            "terms": dict(zip(("torque", "torque_rate", "release_speed", "joint_range", "joint_torque"), res["terms"][i])),
-            "weights": list(res["weights"][i]), "peak_torque_Nm": dict(zip([f"theta{j}" for j in range(5, 12)], res["peak_torque"][i])),
+            "terms": dict(zip(TERM_NAMES, res["terms"][i])),
+            "weights": list(res["weights"][i]), "peak_torque_Nm": dict(zip(ARM_COORDINATES, res["peak_torque"][i])),
             "release_speed_mps": float(rows[n]["ball_release_speed"]), "release_time_s": float(rows[n]["release_time"]),
             "group": g[0],
             "group_reason": g[1],
@@ -417,8 +423,8 @@ def _run(args) -> int:
         pk = res["peak_torque"][i]
         lines.append(f"| {n} | {b['status']} | {b['outer_iterations']} | {b['iterations']} | {b['rel_grad_norm']:.2g} | "
                      f"{b['last_change_rad']:.2g} | {'agree' if b['fd_check']['agrees'] else 'DISAGREE'} | "
-                     f"{b['objective']:.4g} | {b['release_speed_mps']:.2f} | {max(pk[3], pk[4]):.1f} | "
-                     f"{max(pk[5], pk[6]):.1f} |")
+                     f"{b['objective']:.4g} | {b['release_speed_mps']:.2f} | {max(pk[_ELBOW]):.1f} | "
+                     f"{max(pk[_WRIST]):.1f} |")
     if unconverged:
         lines += ["", f"**Not converged: {', '.join(unconverged)}.** Their motions are where the budget stopped, "
                   "not optima; read their rows of Table 3 and their figures with that in mind."]
@@ -438,7 +444,7 @@ def _run(args) -> int:
         if summary["balls"][n]["release_speed_mps"] > presets.PLAUSIBLE_RELEASE_SPEED:
             f.append(f"release speed {summary['balls'][n]['release_speed_mps']:.1f} m/s > "
                      f"{presets.PLAUSIBLE_RELEASE_SPEED:g}")
-        peak = float(np.max(np.abs(taus[n][:, 5:])))
+        peak = float(np.max(np.abs(taus[n][:, ARM])))
         if peak > presets.PLAUSIBLE_JOINT_TORQUE:
             f.append(f"peak arm joint torque {peak:.0f} N m > {presets.PLAUSIBLE_JOINT_TORQUE:g}")
         if f:

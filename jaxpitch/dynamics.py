@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jaxpitch import presets
 from jaxpitch.balls import as_ball
 from jaxpitch.kinematics import Chain, _as_time_last, as_coordinates, chain, check_arm, mm, mv, skew
-from jaxpitch.model import BODY_FRAMES, ArmModel, ball_pose, body_pseudo_inertias
+from jaxpitch.model import BODY_FRAMES, N_ARM, N_JOINTS, N_TRUNK, TRUNK, ArmModel, ball_pose, body_pseudo_inertias
 
 _FRAMES = jnp.asarray(BODY_FRAMES)
 
@@ -99,7 +99,7 @@ def trace_form_time_last(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=Non
         ws.append(mm(tdd - g_e4, jt))
     ws = jnp.stack(ws)  # (3, 4, 4, T)
     # S_i = sum over bodies with frame >= i (suffix sums over the chain).
-    mask = (jnp.arange(12)[:, None] <= _FRAMES[None, :]).astype(dtype)  # (12, 3)
+    mask = (jnp.arange(N_JOINTS)[:, None] <= _FRAMES[None, :]).astype(dtype)  # (12, 3)
     s = jnp.einsum("ib,bklt->iklt", mask, ws)
     return jnp.sum(gen * s, axis=(1, 2))
 
@@ -167,7 +167,7 @@ def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=Non
         forces_n.append(n_a + jnp.cross(vw[n], n_v, axis=0) + jnp.cross(vv[n], f_v, axis=0))
         forces_f.append(f_a + jnp.cross(vw[n], f_v, axis=0))
     frames = jnp.asarray([b[0] for b in bodies])
-    mask = (jnp.arange(12)[:, None] <= frames[None, :]).astype(dtype)  # joint i carries body b
+    mask = (jnp.arange(N_JOINTS)[:, None] <= frames[None, :]).astype(dtype)  # joint i carries body b
     # Generalised force of each body's spatial force on each joint: (bodies, 12, T).
     per_body = jnp.einsum("bkt,ikt->bit", jnp.stack(forces_n), sw) + jnp.einsum("bkt,ikt->bit", jnp.stack(forces_f), sv)
     return per_body * mask.T[:, :, None]
@@ -214,9 +214,11 @@ def trunk_motion(arm: ArmModel, q_t, qd_t, qdd_t, gravity=None) -> TrunkMotion:
     """
     c = chain(arm, q_t)
     sw, sv = _joint_twists(c)
-    sw, sv = sw[:5], sv[:5]
-    w, v, aw, av = _forward_pass(sw, sv, qd_t[:5], qdd_t[:5], _gravity(q_t.dtype, gravity))
-    return TrunkMotion(rot=c.rot[4], pos=c.pos[4], w=w[4], v=v[4], aw=aw[4], av=av[4], twist_w=sw, twist_v=sv)
+    sw, sv = sw[TRUNK], sv[TRUNK]
+    w, v, aw, av = _forward_pass(sw, sv, qd_t[TRUNK], qdd_t[TRUNK], _gravity(q_t.dtype, gravity))
+    last = N_TRUNK - 1  # frame 4 carries the shoulder
+    return TrunkMotion(rot=c.rot[last], pos=c.pos[last], w=w[last], v=v[last], aw=aw[last], av=av[last],
+                       twist_w=sw, twist_v=sv)
 
 
 class ArmForces(NamedTuple):
@@ -311,9 +313,9 @@ def _body_forces(mass, com_local, inertia_local, cols, pos, w, v, aw, av):
 
 #: Arm joints (theta5..11, rows) that carry each segment (humerus, forearm, hand):
 #: joint i carries the bodies on frames >= i.
-_ARM_CARRIES = tuple(tuple(float(i <= n) for n in BODY_FRAMES) for i in range(5, 12))
+_ARM_CARRIES = tuple(tuple(float(i <= n) for n in BODY_FRAMES) for i in range(N_TRUNK, N_JOINTS))
 #: Cumulative sum over the 7 arm joints as a matrix (one small product instead of a scan).
-_CUMSUM_7 = tuple(tuple(float(j <= i) for j in range(7)) for i in range(7))
+_CUMSUM_ARM = tuple(tuple(float(j <= i) for j in range(N_ARM)) for i in range(N_ARM))
 
 
 def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, ball=None) -> ArmForces:
@@ -354,7 +356,7 @@ def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, bal
     frame = [tuple(_rows(after[:, k].swapaxes(0, 1))) for k in range(4)]  # 3-tuples of (7, T)
     sw = _rows(before[:, 2].swapaxes(0, 1))  # joint twists: axis and moment at the world origin
     sv = _cross(_rows(before[:, 3].swapaxes(0, 1)), sw)
-    cum = jnp.asarray(_CUMSUM_7, dtype=dtype)
+    cum = jnp.asarray(_CUMSUM_ARM, dtype=dtype)
 
     def chain_sum(start_vec, increments):  # start + cumulative sums over the joints
         return tuple(s0 + cum @ inc for s0, inc in zip(_rows(start_vec), increments))
@@ -401,25 +403,7 @@ def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, bal
     return ArmForces(tau_free, tau_ball, jnp.stack(cb), jnp.stack(ball_velocity))
 
 
-def held_and_released(arm: ArmModel, q, qd, qdd, ball, gravity=None):
-    """Torques with the ball held and without it, from ONE Newton-Euler pass.
-
-    Newton-Euler is linear in the body forces, so tau_held = tau_free + the
-    ball's own contribution; the objective needs both series (before and after
-    release) and this halves their cost. Computed by :func:`trunk_motion` and
-    :func:`arm_newton_euler`.
-
-    Args: q [m, rad], qd, qdd: (T, 12); ball: the ball.
-    Returns: (tau_free, tau_held), each (T, 12) [N, N m].
-    """
-    trunk = trunk_motion(arm, q.T, qd.T, qdd.T, gravity)
-    out = arm_newton_euler(arm, trunk, q.T[5:], qd.T[5:], qdd.T[5:], ball)
-    return out.tau_free.T, (out.tau_free + out.tau_ball).T
-
-
 _METHODS = {"trace": trace_form_time_last, "rnea": newton_euler_time_last}
-#: Default algorithm for the objective: the faster one in benchmarks/bench_dynamics.py.
-DEFAULT_METHOD = "rnea"
 
 
 def inverse_dynamics(arm: ArmModel, q, qd, qdd, ball=None, *, method: str = "trace", gravity=None):

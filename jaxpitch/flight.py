@@ -29,12 +29,19 @@ Target and flight time
 ----------------------
 World x points towards the target. ``p0[0]`` is where the ball leaves the
 hand, and ``target_distance`` is measured FROM p0's x: the flight ends when
-x(t) = p0[0] + target_distance. The flight time solves that equation by Newton
-iterations in a ``lax.fori_loop`` started from the drag-free guess
+x(t) = p0[0] + target_distance. When gravity has no horizontal part (the
+default, ``presets.GRAVITY``) that equation has a closed form,
+x(t) = v0x (1 - exp(-lam t)) / lam = d, so
+
+    T = -log1p(-u) / lam = (d / v0x) psi(u),   u = lam d / v0x < 1,
+    psi(u) = -log1p(-u) / u  (-> 1 as u -> 0, the vacuum limit; log1p keeps it exact there).
+
+Otherwise (g_x != 0, or u >= 1: a ball that stops short) it is solved by
+Newton iterations in a ``lax.fori_loop`` started from the drag-free guess
 target_distance / v0x; x(t) is increasing and concave for v0x > 0 and g_x = 0,
-so the iterates approach the root monotonically from below. Its derivative is
-attached by the implicit function theorem (one Newton step with the converged
-time held fixed), so gradients do not flow through the loop.
+so the iterates approach the root monotonically from below. Either way the
+derivative is attached by the implicit function theorem (one Newton step with
+the time held fixed), so gradients flow through neither the loop nor the branch.
 """
 
 from __future__ import annotations
@@ -113,7 +120,7 @@ def _state(lam, p0, v0, g, t):
 
 
 def _flight_time(lam, p0, v0, g, distance):
-    """Time at which x(t) - p0x = distance: Newton in fori_loop + implicit gradient."""
+    """Time at which x(t) - p0x = distance: closed form when g_x = 0, else Newton; implicit gradient."""
 
     def x_and_vx(lam_, v0_, g_, t):
         t = jnp.asarray(t)
@@ -129,7 +136,17 @@ def _flight_time(lam, p0, v0, g, distance):
         x, vx = x_and_vx(lam_c, v0_c, g_c, t)
         return jnp.maximum(t - (x - d_c) / jnp.maximum(vx, tiny), 0.0)
 
-    t_star = jax.lax.fori_loop(0, N_NEWTON_ITERATIONS, body, d_c / v0_c[0])
+    def newton(_):
+        return jax.lax.fori_loop(0, N_NEWTON_ITERATIONS, body, d_c / v0_c[0])
+
+    u = lam_c * d_c / jnp.maximum(v0_c[0], tiny)
+
+    def closed(_):  # g_x = 0: x(t) = v0x (1 - e^{-lam t}) / lam (module docstring)
+        us = jnp.where(u > 0, u, 0.5)  # log1p keeps full relative accuracy down to the smallest u > 0
+        psi = jnp.where(u > 0, -jnp.log1p(-us) / us, 1.0)
+        return d_c / v0_c[0] * psi
+
+    t_star = jax.lax.cond((g_c[0] == 0) & (u < 1) & (v0_c[0] > 0), closed, newton, None)
     t_star = jax.lax.stop_gradient(t_star)
     # Implicit function theorem: dT = -(dx - dd) / vx at the root.
     x, vx = x_and_vx(lam, v0, g, t_star)

@@ -41,6 +41,12 @@ from jaxpitch import presets
 from jaxpitch.checks import FieldSpec, check_fields, require_float64, validated_pytree
 
 N_JOINTS = 12
+#: Joints 0-4 move the shoulder (3 translations, 2 trunk rotations); joints 5-11 are the
+#: arm's D-H joints, the ones the optimiser moves. Every module reads the split from here.
+N_TRUNK = 5
+N_ARM = N_JOINTS - N_TRUNK
+TRUNK = slice(0, N_TRUNK)
+ARM = slice(N_TRUNK, N_JOINTS)
 #: Frames carrying the humerus, forearm and hand (paper eq. 1: T_7, T_9, T_11).
 BODY_FRAMES = (7, 9, 11)
 BODY_NAMES = ("humerus", "forearm", "hand")
@@ -50,6 +56,10 @@ JOINT_NAMES = (
     "shoulder_horizontal_adduction", "shoulder_abduction", "shoulder_external_rotation",
     "elbow_flexion", "forearm_pronation", "wrist_ulnar_deviation", "wrist_extension",
 )
+#: Index of each joint in q, by name.
+JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
+#: Coordinate names theta0..theta11 (file columns, exported joint names).
+COORDINATE_NAMES = tuple(f"theta{i}" for i in range(N_JOINTS))
 #: 1 for prismatic joints (theta0-theta2), 0 for revolute ones.
 PRISMATIC = (1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 #: Joint axis of M_i in frame i-1 (before the motion): world x, y, z for the
@@ -133,7 +143,7 @@ class ArmModel:
 #: What each field of :class:`ArmModel` must hold (one arm; a batch adds leading axes alike).
 _ARM_FIELD_SPECS = {
     "trunk_offset": FieldSpec("m", (3,), "any", "hip-to-shoulder offset"),
-    "dh": FieldSpec("m, rad", (N_JOINTS - 5, 4), "any", "Denavit-Hartenberg table (a, alpha, d, offset)"),
+    "dh": FieldSpec("m, rad", (N_ARM, 4), "any", "Denavit-Hartenberg table (a, alpha, d, offset)"),
     "masses": FieldSpec("kg", (len(BODY_FRAMES),), "positive", "segment mass"),
     "coms": FieldSpec("m", (len(BODY_FRAMES), 3), "any", "centre of mass"),
     "inertias": FieldSpec("kg m^2", (len(BODY_FRAMES), 3, 3), "any", "inertia matrix"),

@@ -16,8 +16,7 @@ import numpy as np
 
 from jaxpitch import presets
 from jaxpitch.checks import FieldSpec, check_fields, has_values, require_float64, validated_pytree
-
-N_JOINTS = 12
+from jaxpitch.model import N_JOINTS  # the joint layout is the model's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,6 +135,39 @@ def paper_grid(start: float = 0.0) -> np.ndarray:
     return start + presets.TIME_STEP * np.arange(presets.N_SAMPLES)
 
 
+def _natural_second_derivatives(h, flat):
+    """Second derivatives at the knots of the natural cubic spline (K, C), by the Thomas algorithm.
+
+    The interior equations h_{i-1} m_{i-1} + 2 (h_{i-1} + h_i) m_i + h_i m_{i+1} = r_i with
+    m_0 = m_{K-1} = 0 form a symmetric, strictly diagonally dominant tridiagonal system, so
+    elimination without pivoting is stable (Golub & Van Loan 2013, section 4.3): O(K) time and
+    memory instead of the dense K x K solve (vectorised over the C columns).
+    """
+    k = flat.shape[0]
+    m = np.zeros_like(flat)
+    if k < 3:
+        return m
+    r = 6 * ((flat[2:] - flat[1:-1]) / h[1:, None] - (flat[1:-1] - flat[:-2]) / h[:-1, None])  # (K-2, C)
+    diag = 2 * (h[:-1] + h[1:])
+    off = h[1:-1]  # coupling of interior unknowns i and i+1
+    n = k - 2
+    c = np.zeros(n)
+    d = np.zeros_like(r)
+    c_prev, d_prev = 0.0, np.zeros(flat.shape[1])
+    for i in range(n):  # forward sweep
+        lower = off[i - 1] if i > 0 else 0.0
+        denom = diag[i] - lower * c_prev
+        c[i] = (off[i] / denom) if i < n - 1 else 0.0
+        d[i] = (r[i] - lower * d_prev) / denom
+        c_prev, d_prev = c[i], d[i]
+    x = np.zeros_like(r)
+    x[-1] = d[-1]
+    for i in range(n - 2, -1, -1):  # back substitution
+        x[i] = d[i] - c[i] * x[i + 1]
+    m[1:-1] = x
+    return m
+
+
 def natural_cubic_spline(x, y, x_new):
     """Evaluate the natural cubic spline through (x, y) at x_new (numpy; C2).
 
@@ -144,7 +176,8 @@ def natural_cubic_spline(x, y, x_new):
     Returns:
       (value, first derivative, second derivative) at x_new, each (M, ...).
     Source: de Boor C. (1978) A Practical Guide to Splines, ch. IV (second
-    derivative form, natural end conditions).
+    derivative form, natural end conditions). The knots' second derivatives by a
+    tridiagonal solve, O(K) (:func:`_natural_second_derivatives`).
     """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -154,13 +187,7 @@ def natural_cubic_spline(x, y, x_new):
     k = x.size
     h = np.diff(x)
     flat = y.reshape(k, -1)
-    a = np.zeros((k, k))
-    rhs = np.zeros_like(flat)
-    a[0, 0] = a[-1, -1] = 1.0
-    for i in range(1, k - 1):
-        a[i, i - 1], a[i, i], a[i, i + 1] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
-        rhs[i] = 6 * ((flat[i + 1] - flat[i]) / h[i] - (flat[i] - flat[i - 1]) / h[i - 1])
-    m = np.linalg.solve(a, rhs)  # second derivatives at the knots
+    m = _natural_second_derivatives(h, flat)  # second derivatives at the knots
     idx = np.clip(np.searchsorted(x, x_new, side="right") - 1, 0, k - 2)
     hi = h[idx][:, None]
     u = (x_new - x[idx])[:, None]

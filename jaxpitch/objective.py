@@ -50,11 +50,10 @@ import numpy as np
 
 from jaxpitch import presets
 from jaxpitch.dynamics import TrunkMotion, arm_newton_euler, trunk_motion
+from jaxpitch.model import ARM, COORDINATE_NAMES, N_ARM  # the joint layout is the model's
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.release import SmoothRelease, ball_path, smooth_release
 
-ARM = slice(5, 12)
-N_TERMS = 5
 #: Per-joint torque thresholds of P_torque for theta5..theta11 [N m]; inf = no
 #: threshold (shoulder). Elbow (theta8 flexion, theta9 pronation): 50 N m;
 #: wrist (theta10, theta11): 10 N m (paper, section 3).
@@ -63,7 +62,11 @@ TORQUE_THRESHOLDS = (
     presets.ELBOW_TORQUE_THRESHOLD, presets.ELBOW_TORQUE_THRESHOLD,
     presets.WRIST_TORQUE_THRESHOLD, presets.WRIST_TORQUE_THRESHOLD,
 )
+#: The terms of eq. (4), in the order of Terms.values, the weights W0..W4 and every output.
 TERM_NAMES = ("torque", "torque_rate", "release_speed", "joint_range", "joint_torque")
+N_TERMS = len(TERM_NAMES)
+#: Names of the optimised coordinates (theta5..theta11), the order of peak_torque.
+ARM_COORDINATES = COORDINATE_NAMES[ARM]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,19 +154,19 @@ def n_params(args_or_settings, n_samples: int | None = None) -> int:
     """Length of y for these settings."""
     s = getattr(args_or_settings, "settings", args_or_settings)
     if s.parameterization == "bspline":
-        return 7 * s.n_basis
+        return N_ARM * s.n_basis
     n = n_samples if n_samples is not None else args_or_settings.t.shape[0]
-    return 7 * (n - 2 * s.n_fixed_end)
+    return N_ARM * (n - 2 * s.n_fixed_end)
 
 
 def motion_from_y(y, args: ObjectiveArgs) -> Motion:
     """The motion that y describes: the initial motion with theta5..11 displaced."""
     s = args.settings
     if s.parameterization == "bspline":
-        disp = args.basis @ jnp.reshape(y, (s.n_basis, 7))
+        disp = args.basis @ jnp.reshape(y, (s.n_basis, N_ARM))
     else:
         k = s.n_fixed_end
-        inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, 7))
+        inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, N_ARM))
         disp = jnp.pad(inner, ((k, k), (0, 0)))
     return Motion(t=args.t, q=args.q0.at[:, ARM].add(disp))
 
@@ -177,10 +180,10 @@ def arm_motion(y, args: ObjectiveArgs):
     """
     s = args.settings
     if s.parameterization == "bspline":
-        coef = jnp.reshape(y, (s.n_basis, 7))
+        coef = jnp.reshape(y, (s.n_basis, N_ARM))
         return args.arm0 + jnp.reshape(coef.T @ args.basis_t, args.arm0.shape)
     k = s.n_fixed_end
-    inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, 7))
+    inner = jnp.reshape(y, (args.t.shape[0] - 2 * k, N_ARM))
     qa = args.arm0[:, 0] + jnp.pad(inner.T, ((0, 0), (k, k)))
     qda, qdda = derivatives(qa, args.t[1] - args.t[0], axis=-1)
     return jnp.stack([qa, qda, qdda], axis=1)
@@ -195,11 +198,6 @@ class Terms(NamedTuple):
     release_speed: jax.Array  # [m/s] at the continuous-time release t*
     release_time: jax.Array  # t* [s]
     peak_torque: jax.Array  # (7,) max |tau_i| for theta5..11 [N m]
-
-
-def _trapezoid(f, dt):
-    """Trapezoidal integral over the last axis of samples f (..., N) with step dt."""
-    return dt * (jnp.sum(f, axis=-1) - 0.5 * (f[..., 0] + f[..., -1]))
 
 
 def continuous_release(arm, motion: Motion, ball) -> SmoothRelease:
@@ -232,7 +230,7 @@ def _split_integral(held, free, t_rel, t, dt):
     full = jnp.where(k < j, 1.0, 0.0) * 0.5 * (d + jnp.roll(d, -1))  # segments [t_k, t_k+1] before t_j
     d_j, d_j1 = d[j], d[j + 1]
     part = d_j * u + 0.5 * (d_j1 - d_j) * u**2
-    return _trapezoid(free, dt) + dt * (jnp.sum(full) + part)
+    return jnp.trapezoid(free, dx=dt, axis=-1) + dt * (jnp.sum(full) + part)
 
 
 def hinge2(x, s: float = 0.0):
@@ -298,7 +296,7 @@ def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa, settings: "ObjectiveSetti
     j2 = hinge2(presets.RELEASE_SPEED_THRESHOLD - rel.speed, on_speed)
     lo, hi = np.deg2rad(np.asarray(presets.JOINT_RANGES_DEG)).T
     th = qa[:, 0]
-    j3 = _trapezoid(jnp.sum(hinge2(th - hi[:, None], on_deg) + hinge2(lo[:, None] - th, on_deg), axis=0), dt)
+    j3 = jnp.trapezoid(jnp.sum(hinge2(th - hi[:, None], on_deg) + hinge2(lo[:, None] - th, on_deg), axis=0), dx=dt)
     j4 = _split_integral(over(held), over(free), rel.time, t, dt)
     w = (t <= rel.time).astype(t.dtype)  # for the reports: the ball held at the samples up to t*
     tau = (out.tau_free + w * out.tau_ball).T

@@ -21,7 +21,7 @@ import numpy as np
 
 from jaxpitch import presets
 from jaxpitch.files import atomic_write_with
-from jaxpitch.model import JOINT_NAMES
+from jaxpitch.model import ARM, JOINT_NAMES, N_ARM, N_JOINTS, N_TRUNK
 
 __all__ = [
     "ARM_JOINTS", "BALL_COLORS", "DEFAULT_BALL_COLOR", "JOINT_COLORS", "POINT_STYLES", "STICK_POINTS",
@@ -44,7 +44,7 @@ BALL_COLORS = dict(zip(presets.BALL_ORDER, (
 )))
 
 #: Arm joints theta5..theta11 (indices into q and tau).
-ARM_JOINTS = tuple(range(5, 12))
+ARM_JOINTS = tuple(range(N_TRUNK, N_JOINTS))
 #: Colours of the 7 arm joints (the Okabe-Ito colours without yellow).
 JOINT_COLORS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#000000")
 #: Styles of the points of the velocity graphs: shades of grey and dashes, so
@@ -104,9 +104,9 @@ def _finish_time_axes(ax, release_time, ylabel, title, **legend):
 def _arm_columns(a, what):
     """(N, 12) or (N, 7) -> the 7 arm columns (N, 7)."""
     a = np.asarray(a, dtype=float)
-    if a.ndim != 2 or a.shape[1] not in (7, 12):
-        raise ValueError(f"{what}: expected shape (N, 12) or (N, 7), got {a.shape}")
-    return a[:, 5:12] if a.shape[1] == 12 else a
+    if a.ndim != 2 or a.shape[1] not in (N_ARM, N_JOINTS):
+        raise ValueError(f"{what}: expected shape (N, {N_JOINTS}) or (N, {N_ARM}), got {a.shape}")
+    return a[:, ARM] if a.shape[1] == N_JOINTS else a
 
 
 def _joint_legend(i):

@@ -144,7 +144,6 @@ HAND_END_POINTS = {
     "fingertip": HAND_END_FRACTION_OF_STATURE,
 }
 
-DEG = math.pi / 180.0
 
 # --------------------------------------------------------------------------
 # Balls and ball flight (appended for jaxpitch/balls.py and jaxpitch/flight.py)

@@ -209,16 +209,6 @@ def test_bad_shapes_and_method_raise():
         inverse_dynamics(arm, jnp.zeros(12), jnp.zeros(12), jnp.zeros(12), method="euler")
 
 
-def test_held_and_released_split_equals_two_calls():
-    from jaxpitch.dynamics import held_and_released
-
-    arm, ball = default_arm(), BALLS["basketball"]
-    q, qd, qdd = random_states(10, n=6)
-    free, held = held_and_released(arm, q, qd, qdd, ball)
-    np.testing.assert_allclose(free, inverse_dynamics(arm, q, qd, qdd, None), rtol=1e-12, atol=1e-10)
-    np.testing.assert_allclose(held, inverse_dynamics(arm, q, qd, qdd, ball), rtol=1e-12, atol=1e-10)
-
-
 @pytest.mark.parametrize("ball_name", [None, "baseball", "american_football"])
 def test_arm_pass_equals_both_full_algorithms(ball_name):
     """The objective's arm pass (trunk motion precomputed) vs the 12-joint trace form and Newton-Euler."""

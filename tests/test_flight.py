@@ -186,3 +186,23 @@ def test_ball_flight_rejects_a_batch_and_negative_drag():
     negative = jax.tree.map(lambda x: -x if x is golf.linear_drag else x, golf)
     with pytest.raises(ValueError, match=r"ball.linear_drag: expected a non-negative"):
         ball_flight(negative, P0, V0)
+
+
+@pytest.mark.parametrize("name", ["golf", "basketball"])
+def test_closed_form_flight_time_equals_newton(name):
+    """g_x = 0 takes the closed form T = -log1p(-lam d / v0x) / lam; a g_x of 1e-30 forces the Newton path."""
+    from jaxpitch.flight import _flight_time
+
+    ball = BALLS[name]
+    lam = float(ball.linear_drag / ball.mass)
+    g_newton = G + np.array([1e-30, 0.0, 0.0])
+    t_closed = float(_flight_time(lam, P0, V0, G, presets.PITCH_DISTANCE))
+    t_newton = float(_flight_time(lam, P0, V0, g_newton, presets.PITCH_DISTANCE))
+    np.testing.assert_allclose(t_closed, -np.log1p(-lam * presets.PITCH_DISTANCE / V0[0]) / lam, rtol=1e-14)
+    np.testing.assert_allclose(t_closed, t_newton, rtol=1e-13)
+    # the implicit gradient is the same on both paths
+    grads = [jax.grad(lambda v: _flight_time(lam, P0, v, g, presets.PITCH_DISTANCE))(V0) for g in (G, g_newton)]
+    np.testing.assert_allclose(grads[0], grads[1], rtol=1e-12)
+    # vacuum limit: T = d / v0x exactly
+    np.testing.assert_allclose(float(_flight_time(0.0, P0, V0, G, presets.PITCH_DISTANCE)), presets.PITCH_DISTANCE / V0[0],
+                               rtol=1e-15)

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxpitch import presets
+from jaxpitch import model, presets
 from jaxpitch.balls import BALLS
 from jaxpitch.kinematics import forward_kinematics
 from jaxpitch.model import ball_pose, default_arm, pseudo_inertia
@@ -113,3 +113,29 @@ def test_pseudo_inertia_reproduces_mass_moments():
     j = pseudo_inertia(jnp.asarray(1.0), jnp.asarray(com), jnp.asarray(inertia))
     hom = np.hstack([pts, np.ones((len(pts), 1))])
     np.testing.assert_allclose(j, (m[:, None, None] * hom[:, :, None] * hom[:, None, :]).sum(0), rtol=1e-12, atol=1e-15)
+
+
+def test_the_joint_layout_is_read_from_the_model():
+    """No module but model.py types the trunk/arm split or the joint count (issue 14).
+
+    A scan for the literals a retyped layout shows up as: slices and ranges at 5 and 12, reshapes
+    to 7 columns, (n, 7) / (n, 5) shapes. capture.py's staged fit (joint subsets per stage) is the
+    documented exception (docs/architecture.md, "The layout").
+    """
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    pattern = re.compile(r"slice\(5|\[:5\]|\[5:\]|\[5:12\]|range\(5, 12\)|range\(7\)|, 7\)\)|\(n_b, [57]\)|"
+                         r"jnp\.arange\(12\)|N_JOINTS = 12")
+    offenders = []
+    for path in sorted([*root.glob("jaxpitch/*.py"), *root.glob("experiments/*.py")]):
+        if path.name in ("model.py", "capture.py"):
+            continue
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#")[0]
+            if pattern.search(code) and '"""' not in code:
+                offenders.append(f"{path.name}:{i}: {line.strip()}")
+    assert not offenders, "\n".join(offenders)
+    assert model.N_TRUNK + model.N_ARM == model.N_JOINTS == len(model.JOINT_NAMES) == len(model.PRISMATIC)
+    assert model.ARM == slice(model.N_TRUNK, model.N_JOINTS)

@@ -53,6 +53,24 @@ def test_natural_spline_is_c2_and_interpolates():
     np.testing.assert_allclose(d2, 0.0, atol=SPLINE_TOL)
 
 
+def test_tridiagonal_second_derivatives_equal_the_dense_solve():
+    """The O(K) Thomas solve against the dense K x K system it replaced (de Boor ch. IV), 2 and 300 knots too."""
+    from jaxpitch.motion import _natural_second_derivatives
+
+    rng = np.random.default_rng(1)
+    for k in (2, 3, 4, 300):
+        x = np.cumsum(rng.uniform(0.01, 0.1, k))
+        y = rng.normal(size=(k, 3))
+        h = np.diff(x)
+        a = np.eye(k)
+        rhs = np.zeros((k, 3))
+        for i in range(1, k - 1):
+            a[i, i - 1], a[i, i], a[i, i + 1] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
+            rhs[i] = 6 * ((y[i + 1] - y[i]) / h[i] - (y[i] - y[i - 1]) / h[i - 1])
+        dense = np.linalg.solve(a, rhs)
+        np.testing.assert_allclose(_natural_second_derivatives(h, y), dense, rtol=1e-12, atol=1e-9 * np.abs(dense).max())
+
+
 def test_resample_round_trip():
     m = default_motion()
     fine = resample(m, np.linspace(float(m.t[0]), float(m.t[-1]), 1201))
