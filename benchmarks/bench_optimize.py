@@ -38,7 +38,7 @@ def _scaled(y, a):
 def setup(n_basis: int, names):
     arm, m = default_arm(), default_motion()
     s = ObjectiveSettings(n_basis=n_basis)
-    args = [make_args(arm, BALLS[n], m, s) for n in names]
+    args = [make_args(arm, m, BALLS[n], s) for n in names]
     e0 = [objective(jnp.zeros(n_params(a)), a)[0] for a in args]
     return args, e0
 

@@ -34,12 +34,12 @@ def _scaled(y, a):
 
 def run(max_iter: int = 150, variants=(("bspline", 15), ("bspline", 30), ("bspline", 60), ("samples", 0))) -> list:
     arm, m, ball = default_arm(), default_motion(), BALLS["baseball"]
-    weights = make_args(arm, ball, m).weights  # the same weights for every variant
+    weights = make_args(arm, m, ball).weights  # the same weights for every variant
     settings = bfgs.BFGSSettings(max_iter=max_iter, gtol=0.0, gtol_rel=1e-5, ftol=1e-10)
     out = []
     for param, k in variants:
         s = ObjectiveSettings(parameterization=param, n_basis=max(k, 1))
-        args = make_args(arm, ball, m, s, weights=weights)
+        args = make_args(arm, m, ball, s, weights=weights)
         y0 = jnp.zeros(n_params(args))
         e0 = objective(y0, args)[0]
         f = jax.jit(lambda a, y0=y0: bfgs.minimize(_scaled, y0, a, settings, has_aux=True))
@@ -48,7 +48,7 @@ def run(max_iter: int = 150, variants=(("bspline", 15), ("bspline", 30), ("bspli
         r = jax.block_until_ready(f((args, e0)))
         dt = time.perf_counter() - t0
         mo = motion_from_y(r.y, args)
-        tr = terms(arm, ball, mo)
+        tr = terms(arm, mo, ball)
         d2 = derivatives(derivatives(tr.tau[:, 5:], m.dt)[0], m.dt)[0]
         out.append(dict(parameterization=param, n_basis=k if param == "bspline" else None, n_params=int(y0.size),
                         E=float(r.value * e0), E0=float(e0), iterations=int(r.iterations),

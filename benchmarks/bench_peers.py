@@ -347,7 +347,7 @@ def scipy_sweep(motion: Motion, names, config: OptimizeConfig = OptimizeConfig()
         for k in range(1, config.max_outer + 1):
             start = Motion(t=motion.t, q=q)
             w = normalise_weights(bs._term_values(arm, ball, start), duration, s)
-            args = make_args(arm, ball, start, s, weights=w)
+            args = make_args(arm, start, ball, s, weights=w)
             y0 = np.zeros(n_params(args))
             e0, g0 = bs.value_and_grad_1(jnp.asarray(y0), args)
             e0 = float(e0)

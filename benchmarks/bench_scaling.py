@@ -38,7 +38,7 @@ BALL_NAMES = tuple(BALLS)
 
 @jax.jit
 def _term_values(arm, ball, motion):
-    return terms(arm, ball, motion).values
+    return terms(arm, motion, ball).values
 
 
 def motion_with_steps(steps: int | None) -> Motion:
@@ -63,7 +63,7 @@ def setup_args(names=BALL_NAMES, motion: Motion | None = None, settings: Objecti
     for n in names:
         ball = BALLS[n]
         w = normalise_weights(_term_values(arm, ball, motion), motion.t[-1] - motion.t[0], settings)
-        out.append(make_args(arm, ball, motion, settings, weights=w))
+        out.append(make_args(arm, motion, ball, settings, weights=w))
     return out
 
 

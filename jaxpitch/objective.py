@@ -50,7 +50,8 @@ import numpy as np
 
 from jaxpitch import presets
 from jaxpitch.dynamics import TrunkMotion, arm_newton_euler, trunk_motion
-from jaxpitch.model import ARM, COORDINATE_NAMES, N_ARM  # the joint layout is the model's
+from jaxpitch.balls import Ball
+from jaxpitch.model import ARM, COORDINATE_NAMES, N_ARM, ArmModel  # the joint layout is the model's
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.release import SmoothRelease, ball_path, smooth_release
 
@@ -138,8 +139,8 @@ class ObjectiveArgs:
     copies), or None.
     """
 
-    arm: object
-    ball: object
+    arm: ArmModel
+    ball: Ball
     t: jax.Array
     q0: jax.Array
     basis: jax.Array
@@ -247,9 +248,9 @@ def hinge2(x, s: float = 0.0):
     return jnp.where(xp < s, xp**3 / (3 * s), xp**2 - s * xp + s**2 / 3)
 
 
-def terms(arm, ball, motion: Motion, settings: "ObjectiveSettings | None" = None) -> Terms:
+def terms(arm, motion: Motion, ball, settings: "ObjectiveSettings | None" = None) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
-    return terms_of_arm(arm, ball, *_trunk_and_arm(arm, motion), settings)
+    return terms_of_arm(arm, *_trunk_and_arm(arm, motion), ball, settings)
 
 
 def _trunk_and_arm(arm, motion: Motion):
@@ -259,13 +260,13 @@ def _trunk_and_arm(arm, motion: Motion):
     return trunk, motion.t, jnp.stack([motion.q.T[ARM], qd.T[ARM], qdd.T[ARM]], axis=1)
 
 
-def terms_of_arm(arm, ball, trunk: TrunkMotion, t, qa, settings: "ObjectiveSettings | None" = None) -> Terms:
+def terms_of_arm(arm, trunk: TrunkMotion, t, qa, ball, settings: "ObjectiveSettings | None" = None) -> Terms:
     """The five terms of eq. (4) from the trunk motion and the arm joints (unweighted).
 
-    Args: arm; ball; trunk: :func:`jaxpitch.dynamics.trunk_motion`; t: grid [s]
+    Args: arm; trunk: :func:`jaxpitch.dynamics.trunk_motion`; t: grid [s]
     (N,); qa: theta5..11, their velocities and accelerations, time last (7, 3, N)
-    (:func:`arm_motion`); settings: :class:`ObjectiveSettings` (the penalty
-    shape; default if None). The objective's hot path: one Newton-Euler pass over
+    (:func:`arm_motion`); ball: the held ball; settings: :class:`ObjectiveSettings`
+    (the penalty shape; default if None). The objective's hot path: one Newton-Euler pass over
     the arm gives both torque series and the ball's path.
 
     Every term is C1 in the motion: the release time t* is continuous-time and C1
@@ -349,14 +350,14 @@ def objective(y, args: ObjectiveArgs):
       y: parameters (see :func:`n_params`), float64.
       args: :class:`ObjectiveArgs`.
     """
-    tr = terms_of_arm(args.arm, args.ball, args.trunk, args.t, arm_motion(y, args), args.settings)
+    tr = terms_of_arm(args.arm, args.trunk, args.t, arm_motion(y, args), args.ball, args.settings)
     weighted = args.weights * tr.values
     aux = Aux(terms=tr.values, weighted=weighted, release_index=tr.release_index,
               release_speed=tr.release_speed, release_time=tr.release_time, peak_torque=tr.peak_torque)
     return jnp.sum(weighted), aux
 
 
-def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = ObjectiveSettings(), weights=None) -> ObjectiveArgs:
+def make_args(arm, motion: Motion, ball, settings: ObjectiveSettings = ObjectiveSettings(), weights=None) -> ObjectiveArgs:
     """ObjectiveArgs for an initial motion; weights by :func:`normalise_weights` if None.
 
     Also computes what y never moves: the trunk's motion (theta0..4) and the
@@ -372,6 +373,6 @@ def make_args(arm, ball, motion: Motion, settings: ObjectiveSettings = Objective
                          weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
                          basis_t=basis_t, settings=settings)
     if weights is None:
-        vals = terms_of_arm(arm, ball, trunk, motion.t, arm0, settings).values
+        vals = terms_of_arm(arm, trunk, motion.t, arm0, ball, settings).values
         weights = normalise_weights(vals, motion.t[-1] - motion.t[0], settings)
     return dataclasses.replace(args, weights=jnp.asarray(weights))

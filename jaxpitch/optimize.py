@@ -182,7 +182,7 @@ def outer_init(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfi
     dtype = motion.q.dtype
     n_outer, n_hist = config.max_outer, config.inner.max_iter + 1
     n = n_params(config.objective, motion.t.shape[0])
-    aux_shape = jax.eval_shape(lambda: objective(jnp.zeros(n, dtype), make_args(arm, ball, motion, config.objective,
+    aux_shape = jax.eval_shape(lambda: objective(jnp.zeros(n, dtype), make_args(arm, motion, ball, config.objective,
                                                                                   jnp.ones(N_TERMS, dtype)))[1])
     nan = lambda *s: jnp.full(s, jnp.nan, dtype)  # noqa: E731
     minus1 = lambda *s: jnp.full(s, -1, jnp.int32)  # noqa: E731
@@ -223,10 +223,10 @@ def _outer_iteration(arm, t, ball, state: OuterState, config: OptimizeConfig) ->
     """:func:`outer_step` for a state that is still running."""
     s = config.objective
     q, k = state.q, state.k
-    args = make_args(arm, ball, Motion(t=t, q=q), s, weights=jnp.ones(N_TERMS, q.dtype))
+    args = make_args(arm, Motion(t=t, q=q), ball, s, weights=jnp.ones(N_TERMS, q.dtype))
     # The terms at y = 0 give both the renewed weights and E(0) = sum W_k J_k:
     # no separate objective evaluation.
-    vals = terms_of_arm(arm, ball, args.trunk, t, args.arm0, s).values
+    vals = terms_of_arm(arm, args.trunk, t, args.arm0, ball, s).values
     w = normalise_weights(vals, t[-1] - t[0], s)
     args = dataclasses.replace(args, weights=w)
     e0 = jnp.sum(w * vals)
@@ -364,7 +364,7 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
     :func:`optimize` (a ball may be given by its Table 2 name).
     """
     arm, motion, ball = check_inputs(arm, motion, ball, "check_stationary")
-    args = make_args(arm, ball, motion, settings, weights=weights)
+    args = make_args(arm, motion, ball, settings, weights=weights)
     n = n_params(args)
     e = lambda y: objective(y, args)[0]  # noqa: E731
     y0 = jnp.zeros(n, motion.q.dtype)

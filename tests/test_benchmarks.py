@@ -19,6 +19,9 @@ import sys
 
 import pytest
 
+#: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.
+pytestmark = pytest.mark.xdist_group("benchmarks")
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 EXPECTED = {

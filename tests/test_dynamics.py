@@ -100,8 +100,10 @@ def test_mass_matrix_symmetric_and_positive_definite_on_the_arm():
     arm = default_arm()
     q, _, _ = random_states(3, n=4)
     for ball in (None, BALLS["golf"]):
+        mats = {method: np.asarray(jax.jit(jax.vmap(lambda qq, b, m=method: mass_matrix(arm, qq, b, method=m),
+                                                   in_axes=(0, None)))(q, ball)) for method in ("trace", "rnea")}
         for i in range(q.shape[0]):
-            m = np.asarray(mass_matrix(arm, q[i], ball))
+            m = mats["trace"][i]
             np.testing.assert_allclose(m, m.T, atol=1e-14 * np.abs(m).max())
             eig = np.linalg.eigvalsh(m)
             assert eig.min() > -1e-12 * eig.max()
@@ -110,7 +112,7 @@ def test_mass_matrix_symmetric_and_positive_definite_on_the_arm():
             assert np.linalg.eigvalsh(arm_block).min() > SPD_EIG_MIN
             keep = [0, 1, 2] + list(range(5, 12))
             assert np.linalg.eigvalsh(m[np.ix_(keep, keep)]).min() > SPD_EIG_MIN
-            np.testing.assert_allclose(m, np.asarray(mass_matrix(arm, q[i], ball, method="rnea")), atol=1e-12)
+            np.testing.assert_allclose(m, mats["rnea"][i], atol=1e-12)
 
 
 @pytest.mark.parametrize("ball_name", [None, "baseball"])

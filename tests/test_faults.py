@@ -122,16 +122,16 @@ def test_stale_temporaries_are_removed(tmp_path):
 
 
 def test_outputs_of_balls_no_longer_in_the_run_are_removed(tmp_path):
-    from experiments import sweep_balls
+    from jaxpitch import report
 
     for n in ("golf", "tennis", "basketball"):
-        for pattern in sweep_balls.PER_BALL_OUTPUTS:
+        for pattern in report.PER_BALL_OUTPUTS:
             (tmp_path / pattern.format(n)).write_bytes(b"png")
     (tmp_path / "hand_acceleration.png").write_bytes(b"png")
-    gone = sweep_balls._remove_stale_outputs(str(tmp_path), ["golf"])
-    assert gone == sorted(p.format(n) for p in sweep_balls.PER_BALL_OUTPUTS for n in ("tennis", "basketball"))
+    gone = report.remove_stale_outputs(str(tmp_path), ["golf"])
+    assert gone == sorted(p.format(n) for p in report.PER_BALL_OUTPUTS for n in ("tennis", "basketball"))
     assert sorted(os.listdir(tmp_path)) == sorted(["hand_acceleration.png"] + [p.format("golf") for p in
-                                                                                sweep_balls.PER_BALL_OUTPUTS])
+                                                                                report.PER_BALL_OUTPUTS])
 
 
 # --------------------------------------------------------------------------------------------
@@ -229,10 +229,10 @@ def test_a_full_disk_names_the_file_and_keeps_the_old_one(tmp_path, capsys):
 # --------------------------------------------------------------------------------------------
 # kill -9 of the real main job, then --resume: outputs bitwise equal to an uninterrupted run.
 # --------------------------------------------------------------------------------------------
-#: Small settings that still run 3 outer iterations (none converges in 200 BFGS iterations), with
-#: a Table 2 ball and a custom one; each outer iteration takes ~0.3 s per ball here, so a SIGKILL
-#: sent on reading the progress line lands inside the next one.
-KILL_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "6", "--max-iter", "200",
+#: Small settings that still run 3 outer iterations (none converges in 100 BFGS iterations), with
+#: one Table 2 ball and a custom one; an outer iteration takes ~0.3 s here, so a SIGKILL sent on
+#: reading the progress line lands inside the next one.
+KILL_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "4", "--max-iter", "100",
              "--max-outer", "3", "--no-animation"]
 CACHE = ROOT / ".pytest_cache" / "jaxpitch-xla"  # the compiled programs of tests/test_sweep.py's runs
 
@@ -275,7 +275,7 @@ def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path
 
     ref, run = tmp_path / "uninterrupted", tmp_path / "killed"
     rc, out, err = _sweep(ref)
-    # the uninterrupted run: 200 BFGS iterations reach no optimum; outputs written, the exit status says so
+    # the uninterrupted run: 100 BFGS iterations reach no optimum; outputs written, the exit status says so
     assert rc == 3, err
     errors = [ln for ln in err.strip().splitlines() if ln.startswith("sweep_balls: error")]
     assert len(errors) == 1 and "did not converge" in errors[0] and "golf (max_iterations)" in errors[0], err

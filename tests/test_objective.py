@@ -22,7 +22,7 @@ GRAD_RTOL = 1e-5  # central differences with a 1e-4 step on a smooth objective
 @pytest.fixture(scope="module")
 def setup():
     arm, m, ball = default_arm(), default_motion(), BALLS["baseball"]
-    return arm, m, ball, make_args(arm, ball, m)
+    return arm, m, ball, make_args(arm, m, ball)
 
 
 def test_bspline_basis_vanishes_with_two_derivatives_at_the_ends():
@@ -40,7 +40,7 @@ def test_bspline_basis_vanishes_with_two_derivatives_at_the_ends():
 @pytest.mark.parametrize("param", ["bspline", "samples"])
 def test_zero_parameters_give_the_initial_motion_and_ends_are_held(param, setup):
     arm, m, ball, _ = setup
-    args = make_args(arm, ball, m, ObjectiveSettings(parameterization=param, n_basis=10))
+    args = make_args(arm, m, ball, ObjectiveSettings(parameterization=param, n_basis=10))
     np.testing.assert_allclose(motion_from_y(jnp.zeros(n_params(args)), args).q, m.q, atol=0)
     y = jnp.asarray(np.random.default_rng(0).normal(size=n_params(args)))
     q = motion_from_y(y, args).q
@@ -53,7 +53,7 @@ def test_zero_parameters_give_the_initial_motion_and_ends_are_held(param, setup)
 
 def test_weights_put_the_terms_in_the_papers_ratio(setup):
     arm, m, ball, args = setup
-    vals = terms(arm, ball, m).values
+    vals = terms(arm, m, ball).values
     weighted = args.weights * vals
     v0 = vals[0]
     for k, r in enumerate(presets.WEIGHT_RATIOS):
@@ -64,7 +64,7 @@ def test_weights_put_the_terms_in_the_papers_ratio(setup):
 
 def test_zero_penalty_gets_the_unit_violation_weight(setup):
     arm, m, ball, _ = setup
-    vals = terms(arm, ball, m).values
+    vals = terms(arm, m, ball).values
     assert float(vals[3]) == 0.0  # the default motion is inside the joint ranges
     duration = float(m.t[-1] - m.t[0])
     w = normalise_weights(vals, duration)
@@ -75,16 +75,16 @@ def test_zero_penalty_gets_the_unit_violation_weight(setup):
 
 def test_penalties_respond_to_violations(setup):
     arm, m, ball, _ = setup
-    base = terms(arm, ball, m).values
+    base = terms(arm, m, ball).values
     # push the elbow past 150 deg of flexion for the whole window: P_range grows
     q = m.q.at[:, 8].set(np.deg2rad(160.0))
-    over = terms(arm, ball, Motion(m.t, q)).values
+    over = terms(arm, Motion(m.t, q), ball).values
     x, on = np.deg2rad(10.0), np.deg2rad(presets.PENALTY_ONSET[1])  # 10 deg over, in the hinge's quadratic part
     expect = (x**2 - on * x + on**2 / 3) * float(m.t[-1] - m.t[0])
     np.testing.assert_allclose(over[3], expect, rtol=1e-6)
     # a heavier ball needs more torque: the torque penalty grows
     heavy = dataclasses.replace(ball, mass=ball.mass * 4)
-    assert terms(arm, heavy, m).values[4] > base[4]
+    assert terms(arm, m, heavy).values[4] > base[4]
 
 
 def test_objective_gradient_against_finite_differences(setup):

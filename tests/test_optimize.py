@@ -17,6 +17,9 @@ from jaxpitch.optimize import (
     state_from_arrays, state_to_arrays, status_name,
 )
 
+#: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.
+pytestmark = pytest.mark.xdist_group("optimize")
+
 SPEED_MIN = 34.5  # [m/s] the release speed ends at or above 34.5 m/s (the 35 m/s penalty is soft)
 NEAR = 1.10  # torques end within 10 % of (or under) their thresholds
 FRESH_RTOL = 1e-9  # E kept by the optimiser vs E recomputed from the motion
@@ -87,7 +90,7 @@ def test_result_reports_everything(setup, baseball_result):
     np.testing.assert_allclose(float(r.value), float(np.sum(r.aux.weighted)), rtol=1e-12)
     # The reported E and the E the first inner loop started from are eq. (4)
     # evaluated afresh (the general path: derivatives of q, 12-joint trunk).
-    vals = jax.jit(lambda q: terms(arm, BALLS["baseball"], Motion(t=m.t, q=q), CONFIG.objective).values)
+    vals = jax.jit(lambda q: terms(arm, Motion(t=m.t, q=q), BALLS["baseball"], CONFIG.objective).values)
     fresh = float(np.sum(r.weights * vals(r.q)))
     np.testing.assert_allclose(float(r.value), fresh, rtol=FRESH_RTOL)
     start = float(np.sum(r.weight_history[0] * vals(m.q)))
@@ -140,21 +143,22 @@ def test_statuses_are_named():
 
 
 def test_vmapped_over_balls_each_member_stops_on_its_own(setup, baseball_result):
-    """optimize vmapped over three balls, one of them with a NaN mass: statuses per member.
+    """optimize vmapped over two balls, one of them with a NaN mass: statuses per member.
 
     The NaN ball is reported ``nonfinite`` (never converged) after one outer
-    iteration and keeps the initial motion (the best finite iterate); the others
-    converge, the baseball to the optimum it reaches alone.
+    iteration and keeps the initial motion (the best finite iterate); the other
+    converges, to the optimum it reaches alone (a second converging ball would only
+    lengthen the run: tests/test_sweep.py's batch test vmaps two).
     """
     arm, m = setup
     # Ball(mass=nan) is refused at construction; a ball rebuilt by JAX (tree.map) is not checked
-    good = stack_balls([BALLS["baseball"], BALLS["basketball"], BALLS["golf"]])
-    balls = jax.tree.map(lambda x: x.at[2].set(jnp.nan) if x is good.mass else x, good)
+    good = stack_balls([BALLS["baseball"], BALLS["golf"]])
+    balls = jax.tree.map(lambda x: x.at[1].set(jnp.nan) if x is good.mass else x, good)
     r = jax.jit(jax.vmap(lambda a, mm, b: optimize(a, mm, b, CONFIG), in_axes=(None, None, 0)))(arm, m, balls)
-    assert [status_name(s) for s in r.status] == ["converged", "converged", "nonfinite"]
-    assert [bool(c) for c in r.converged] == [True, True, False]
-    assert int(r.outer_iterations[2]) == 1
-    np.testing.assert_array_equal(np.asarray(r.q[2]), np.asarray(m.q))
+    assert [status_name(s) for s in r.status] == ["converged", "nonfinite"]
+    assert [bool(c) for c in r.converged] == [True, False]
+    assert int(r.outer_iterations[1]) == 1
+    np.testing.assert_array_equal(np.asarray(r.q[1]), np.asarray(m.q))
     assert int(r.outer_iterations[0]) == int(baseball_result.outer_iterations)
     # the same optimum to the accuracy the tolerances determine it (rounding differs under vmap)
     np.testing.assert_allclose(np.asarray(r.q[0]), np.asarray(baseball_result.q), atol=VMAP_ATOL)

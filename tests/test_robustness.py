@@ -8,6 +8,9 @@ import pytest
 from experiments import robustness
 from jaxpitch import presets
 
+#: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.
+pytestmark = pytest.mark.xdist_group("robustness")
+
 TINY = ["--runs", "default_initial,short_budget", "--balls", "golf,basketball",
         "--max-iter", "3", "--max-outer", "1", "--n-basis", "6"]
 

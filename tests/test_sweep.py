@@ -10,6 +10,10 @@ import numpy as np
 import pytest
 
 from jaxpitch import presets
+from jaxpitch.objective import TERM_NAMES
+
+#: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.
+pytestmark = pytest.mark.xdist_group("sweep")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED_TOL = 1.5  # [m/s] quick-run release speeds within 1.5 m/s of the 35 m/s threshold (issue 5)
@@ -119,7 +123,16 @@ def _small_sweep_inputs(max_iter=1500, max_outer=12):
     return default_arm(), default_motion(), balls, cfg
 
 
-def test_batch_size_does_not_change_the_statuses():
+@pytest.fixture(scope="module")
+def small_sweep():
+    """The small sweep to convergence, balls one after another: shared by the batch, resume and report tests."""
+    from jaxpitch.sweep import run_sweep
+
+    arm, m, balls, cfg = _small_sweep_inputs()
+    return (arm, m, balls, cfg), run_sweep(arm, m, balls, cfg, progress=None, batch=1)
+
+
+def test_batch_size_does_not_change_the_statuses(small_sweep):
     """Balls one after another (lax.map, the CPU default) and vmapped together, run to convergence.
 
     Both batchings converge, with the same statuses, to verified stationary
@@ -132,8 +145,7 @@ def test_batch_size_does_not_change_the_statuses():
     """
     from jaxpitch.sweep import run_sweep
 
-    arm, m, balls, cfg = _small_sweep_inputs()
-    seq = run_sweep(arm, m, balls, cfg, progress=None, batch=1)
+    (arm, m, balls, cfg), seq = small_sweep
     vec = run_sweep(arm, m, balls, cfg, progress=None, batch=2)
     assert list(seq["status"]) == list(vec["status"]) == [0, 0]  # both converged, both ways
     assert np.all(seq["grad_norm"] <= cfg.inner.gtol_value) and np.all(vec["grad_norm"] <= cfg.inner.gtol_value)
@@ -146,12 +158,11 @@ class _Killed(Exception):
     pass
 
 
-def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path):
+def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path, small_sweep):
     """A sweep stopped after its first outer iteration (checkpoint written), resumed: bitwise the same result."""
     from jaxpitch.sweep import run_sweep
 
-    arm, m, balls, cfg = _small_sweep_inputs()  # the batch test's settings: the compiled step is reused
-    full = run_sweep(arm, m, balls, cfg, progress=None)
+    (arm, m, balls, cfg), full = small_sweep  # the compiled step is reused
 
     def kill_after_first(line):
         if line.startswith("outer 1/"):
@@ -188,3 +199,28 @@ def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path):
     kept = [f for f in os.listdir(tmp_path) if f.startswith("checkpoint.") and f not in
             ("checkpoint.npz", "checkpoint.corrupt.npz")]
     assert len(kept) == 1 and (tmp_path / kept[0]).read_bytes() == before
+
+
+def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
+    """jaxpitch.report.analyse + write_all give a Python user the CLI's outputs (no CLI involved)."""
+    from jaxpitch import report
+
+    (arm, m, balls, cfg), res = small_sweep
+    lines = []
+    rep = report.analyse(arm, m, balls, res, cfg, source="test", settings={"n_basis": 6}, progress=lines.append)
+    assert lines[0].startswith("checking stationarity") and any("finite differences agree" in ln for ln in lines)
+    assert rep.names == ["golf", "basketball"] and rep.unconverged == []
+    files = report.write_all(rep, tmp_path, animation=False)
+    names = sorted(os.path.basename(f) for f in files)
+    assert names == sorted(["table3.csv", "table3.md", "motions.npz", "summary.json", "report.md",
+                            "hand_acceleration.png", "hand_jerk.png", "figure4_stick_figures.png"]
+                           + [p.format(n) for p in report.PER_BALL_OUTPUTS for n in ("golf", "basketball")])
+    assert sorted(os.listdir(tmp_path)) == names  # nothing else, no temporaries
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["all_converged"] and s["balls"]["golf"]["fd_check"]["agrees"]
+    assert s["balls"]["golf"]["status"] == "converged" and set(s["balls"]["golf"]["terms"]) == set(TERM_NAMES)
+    md = (tmp_path / "report.md").read_text()
+    for section in ("## Table 3", "## Grouping", "## Solver", "## Pitch events", "## Plausibility", "## Figures"):
+        assert section in md
+    with open(tmp_path / "table3.csv") as f:
+        assert [r["ball"] for r in csv.DictReader(f)] == ["golf", "basketball"]

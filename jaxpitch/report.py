@@ -1,0 +1,371 @@
+"""The main job's outputs as a library: what a finished sweep means, and every file it writes.
+
+File I/O and plotting; never imported by the core. ``python -m experiments.sweep_balls``
+is argument parsing, progress and exit codes around these two calls::
+
+    res = jaxpitch.sweep.run_sweep(arm, motion, balls, config)
+    rep = jaxpitch.report.analyse(arm, motion, balls, res, config, source="my pitch")
+    files = jaxpitch.report.write_all(rep, "results/my_sweep")
+
+:func:`analyse` checks every returned motion against finite differences
+(:func:`jaxpitch.optimize.check_stationary`), computes the torques, Table 3, the
+grouping (margin rule and rate rule), the pitch events against published ranges, the
+ball flights and the plausibility flags; :func:`write_all` writes ``table3.csv/.md``,
+``summary.json``, ``motions.npz``, the figures, ``animation.gif`` and ``report.md``, each
+atomically (an interrupted run leaves the earlier file or none, never half of one).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import glob
+import io
+import os
+
+import jax
+import numpy as np
+
+from jaxpitch import analysis, plotting, presets
+from jaxpitch.balls import stack_balls
+from jaxpitch.files import atomic_save_npz, atomic_write_json, atomic_write_text
+from jaxpitch.flight import ball_flight
+from jaxpitch.model import ARM, JOINT_INDEX, N_TRUNK
+from jaxpitch.motion import Motion, derivatives
+from jaxpitch.objective import ARM_COORDINATES, TERM_NAMES, terms
+from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, check_stationary, status_name
+
+#: Per-ball outputs, to remove those of balls no longer in a run that reuses the folder.
+PER_BALL_OUTPUTS = ("joint_angles_{}.png", "velocity_{}.png", "joint_torque_{}.png")
+#: Columns of table3.csv / table3.md and their units.
+TABLE3_COLUMNS = (
+    ("elbow_max_speed", "m/s"), ("elbow_max_time", "s"), ("wrist_max_speed", "m/s"), ("wrist_max_time", "s"),
+    ("hand_max_speed", "m/s"), ("hand_max_time", "s"), ("ball_release_speed", "m/s"), ("release_time", "s"),
+    ("hand_minus_release_time", "s"), ("hand_ball_rate", "m/s^2"), ("release_margin", "m/s"),
+)
+#: Columns of peak_torque (theta5..11) summed up in report.md as elbow and wrist.
+_ELBOW = [JOINT_INDEX[n] - N_TRUNK for n in ("elbow_flexion", "forearm_pronation")]
+_WRIST = [JOINT_INDEX[n] - N_TRUNK for n in ("wrist_ulnar_deviation", "wrist_extension")]
+
+
+@dataclasses.dataclass
+class SweepReport:
+    """Everything the outputs are made of (host data; see :func:`analyse`).
+
+    names: balls in order; t: grid [s] (N,); res: :func:`jaxpitch.sweep.run_sweep`'s dict;
+    solver: per ball, status and the finite-difference check (summary.json's fields);
+    series: :func:`jaxpitch.analysis.kinematic_series` per ball; rows: Table 3 rows;
+    taus: joint torques [N, N m] (N, 12) per ball; flights: (t [s], path [m], flight time [s],
+    arrival speed [m/s]) per ball that reaches the target; groups / rate_groups: (label,
+    reason) per ball; event_checks: events against published ranges; comparison: ours vs the
+    paper's groups; flags: plausibility findings per ball; source, settings, config,
+    optimisation_seconds, platform: what produced it.
+    """
+
+    names: list
+    t: np.ndarray
+    res: dict
+    solver: dict
+    series: dict
+    rows: dict
+    taus: dict
+    flights: dict
+    groups: dict
+    rate_groups: dict
+    event_checks: dict
+    comparison: list
+    flags: dict
+    config: OptimizeConfig
+    source: str = ""
+    settings: dict = dataclasses.field(default_factory=dict)
+    optimisation_seconds: float | None = None
+    platform: str = ""
+
+    @property
+    def unconverged(self) -> list:
+        """Balls whose motion is not a verified stationary point."""
+        return [n for n in self.names if not self.solver[n]["verified"]]
+
+
+def _solver_entry(res, i, chk, config) -> dict:
+    """summary.json's solver fields of ball i, with the finite-difference check ``chk``."""
+    st = status_name(res["status"][i])
+    k = int(res["outer_iterations"][i])
+    fd_ok = bool(chk.agrees[i])
+    return {
+        "status": st, "converged": st == "converged", "verified": st == "converged" and fd_ok,
+        "outer_iterations": k, "iterations": int(np.sum(np.maximum(res["iterations"][i], 0))),
+        "evaluations": int(np.sum(np.maximum(res["evaluations"][i], 0))),
+        "iterations_per_outer": [int(v) for v in res["iterations"][i][:k]],
+        "evaluations_per_outer": [int(v) for v in res["evaluations"][i][:k]],
+        "inner_status_per_outer": [status_name(v) for v in res["inner_status"][i][:k]],
+        "rel_grad_norm": float(res["grad_norm"][i]), "rel_grad_tolerance": REL_GRAD_TOL,
+        "change_per_outer_rad": [float(v) for v in res["change"][i][:k]],
+        "last_change_rad": float(res["change"][i][k - 1]) if k else None, "outer_tolerance_rad": config.outer_tol,
+        "fd_check": {"rel_grad_autodiff": float(chk.rel_grad[i]), "slope_autodiff": [float(v) for v in chk.slope_ad[i]],
+                     "slope_finite_difference": [float(v) for v in chk.slope_fd[i]],
+                     "max_abs_difference": float(chk.fd_error[i]), "agrees": fd_ok,
+                     "one_sided_error_h_and_h_over_10": [[[float(v) for v in side] for side in d]
+                                                         for d in chk.one_sided_error[i]],
+                     "one_sided_converge": bool(chk.one_sided_converge[i])},
+    }
+
+
+def _plausibility(names, rows, taus) -> dict:
+    """Release speeds and arm torques outside physical ranges (presets.PLAUSIBLE_*), per ball."""
+    flags = {}
+    for n in names:
+        f = []
+        speed = float(rows[n]["ball_release_speed"])
+        if speed > presets.PLAUSIBLE_RELEASE_SPEED:
+            f.append(f"release speed {speed:.1f} m/s > {presets.PLAUSIBLE_RELEASE_SPEED:g}")
+        peak = float(np.max(np.abs(taus[n][:, ARM])))
+        if peak > presets.PLAUSIBLE_JOINT_TORQUE:
+            f.append(f"peak arm joint torque {peak:.0f} N m > {presets.PLAUSIBLE_JOINT_TORQUE:g}")
+        if f:
+            flags[n] = f
+    return flags
+
+
+def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig, *, source: str = "",
+            settings: dict | None = None, optimisation_seconds: float | None = None, progress=None) -> SweepReport:
+    """What a finished sweep means: checks, torques, Table 3, groups, events, flights, flags.
+
+    Args:
+      arm, motion, balls, config: the sweep's inputs; res: :func:`jaxpitch.sweep.run_sweep`'s output.
+      source, settings, optimisation_seconds: recorded in summary.json and report.md.
+      progress: callable taking one line per stage (the solver table included), or None.
+    """
+    say = progress or (lambda _s: None)
+    names = list(res["names"])
+    say("checking stationarity by finite differences...")
+    stacked = stack_balls([balls[n] for n in names])
+    chk = jax.device_get(jax.jit(jax.vmap(lambda q, b, w: check_stationary(
+        arm, Motion(t=motion.t, q=q), b, w, config.objective)))(res["q"], stacked, res["weights"]))
+    solver = {n: _solver_entry(res, i, chk, config) for i, n in enumerate(names)}
+    say("solver (relative gradient ||dE/dy||_inf/|E| [1/rad]; dq: motion change of the last outer iteration [rad]):")
+    for n in names:
+        b = solver[n]
+        say(f"  {n:18s} {b['status']:15s} outer {b['outer_iterations']:2d}  BFGS iterations {b['iterations']:5d}  "
+            f"rel. gradient {b['rel_grad_norm']:.1e}  dq {b['last_change_rad']:.1e}  "
+            f"finite differences {'agree' if b['fd_check']['agrees'] else 'DISAGREE'}")
+    say("analysing and plotting...")
+    # torques of every motion (held before release, free after), one vmapped call
+    tau_all = jax.jit(jax.vmap(lambda q, b: terms(arm, Motion(t=motion.t, q=q), b, config.objective).tau))(
+        res["q"], stacked)
+    taus = {n: np.asarray(tau_all[i]) for i, n in enumerate(names)}
+    series, rows, flights = {}, {}, {}
+    for i, n in enumerate(names):
+        s = analysis.kinematic_series(arm, Motion(t=motion.t, q=res["q"][i]), balls[n])
+        series[n] = s
+        rows[n] = analysis.table3_row(s["t"], s, s["release"])
+        rel = s["release"]
+        try:
+            fl = ball_flight(balls[n], np.asarray(rel["position"]), np.asarray(rel["velocity"]))
+            flights[n] = (np.asarray(fl.t), np.asarray(fl.p), float(fl.flight_time), float(fl.arrival_speed))
+        except ValueError as e:
+            say(f"{n}: no ball flight ({e})")
+    t = np.asarray(motion.t)
+    groups = analysis.group_balls_explained(rows)  # the margin rule (docs/model.md, "Grouping")
+    rate_groups = analysis.group_balls_explained(rows, rule="rate")  # the former rule, for comparison
+    labels = {n: g[0] for n, g in groups.items()}
+    event_checks = {n: analysis.check_events(analysis.pitch_events(
+        t, res["q"][i], series[n]["release"]["index"], series[n]["release"]["speed"])) for i, n in enumerate(names)}
+    comparison = [r for r in analysis.compare_groups(labels) if r["ball"] in names]
+    return SweepReport(names=names, t=t, res=res, solver=solver, series=series, rows=rows, taus=taus,
+                       flights=flights, groups=groups, rate_groups=rate_groups, event_checks=event_checks,
+                       comparison=comparison, flags=_plausibility(names, rows, taus), config=config, source=source,
+                       settings=dict(settings or {}), optimisation_seconds=optimisation_seconds,
+                       platform=jax.devices()[0].platform)
+
+
+def table3_files(names, rows) -> tuple[str, str]:
+    """table3.csv and table3.md texts: one row per ball, the columns of :data:`TABLE3_COLUMNS`."""
+    keys = [k for k, _ in TABLE3_COLUMNS]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["ball"] + keys)
+    for n in names:
+        w.writerow([n] + [f"{float(rows[n][k]):.6g}" for k in keys])
+    md = ["| ball | " + " | ".join(f"{k} [{u}]" for k, u in TABLE3_COLUMNS) + " |", "|---" * (len(keys) + 1) + "|"]
+    for n in names:
+        md.append(f"| {n} | " + " | ".join(f"{float(rows[n][k]):.4g}" for k in keys) + " |")
+    return buf.getvalue(), "\n".join(md) + "\n"
+
+
+def summary(rep: SweepReport) -> dict:
+    """summary.json: settings, statuses, the FD check, terms, weights, torques, groups, events, flight."""
+    res, rows = rep.res, rep.rows
+    out = {"source": rep.source, "settings": {**rep.settings, "rel_grad_tolerance": REL_GRAD_TOL,
+                                              "outer_tolerance_rad": rep.config.outer_tol},
+           "optimisation_seconds": rep.optimisation_seconds,
+           "all_converged": all(rep.solver[n]["verified"] for n in rep.names), "balls": {}}
+    for i, n in enumerate(rep.names):
+        g = rep.groups[n]
+        out["balls"][n] = {
+            **rep.solver[n],
+            "objective": float(res["value"][i]),
+            "terms": dict(zip(TERM_NAMES, res["terms"][i])),
+            "weights": list(res["weights"][i]), "peak_torque_Nm": dict(zip(ARM_COORDINATES, res["peak_torque"][i])),
+            "release_speed_mps": float(rows[n]["ball_release_speed"]), "release_time_s": float(rows[n]["release_time"]),
+            "group": g[0],
+            "group_reason": g[1],
+            "release_margin_mps": float(rows[n]["release_margin"]),
+            "margin_window_mps": [float(rows[n]["margin_window_min"]), float(rows[n]["margin_window_max"])],
+            "group_rate_rule": rep.rate_groups[n][0], "group_rate_rule_reason": rep.rate_groups[n][1],
+            "events": {c["name"]: {"value": c["value"], "published": [c["low"], c["high"]], "unit": c["unit"],
+                                   "inside": c["inside"]} for c in rep.event_checks[n]},
+            "paper_group": analysis.PAPER_GROUPS.get(n),
+            "flight_time_s": rep.flights[n][2] if n in rep.flights else None,
+            "arrival_speed_mps": rep.flights[n][3] if n in rep.flights else None,
+        }
+    return out
+
+
+def write_data(rep: SweepReport, out: str) -> list:
+    """table3.csv, table3.md, motions.npz, summary.json in ``out``; returns their paths."""
+    csv_text, md_text = table3_files(rep.names, rep.rows)
+    t, res, names = rep.t, rep.res, rep.names
+    qd = np.stack([np.asarray(derivatives(res["q"][i], float(t[1] - t[0]))[0]) for i in range(len(names))])
+    n_fl = max((f[1].shape[0] for f in rep.flights.values()), default=1)
+    paths = np.full((len(names), n_fl, 3), np.nan)
+    for i, n in enumerate(names):
+        if n in rep.flights:
+            paths[i, : rep.flights[n][1].shape[0]] = rep.flights[n][1]
+    return [
+        atomic_write_text(os.path.join(out, "table3.csv"), csv_text),
+        atomic_write_text(os.path.join(out, "table3.md"), md_text),
+        atomic_save_npz(os.path.join(out, "motions.npz"), names=np.asarray(names), t=t, q=res["q"], qd=qd,
+                        tau=np.stack([rep.taus[n] for n in names]), ball_path=paths,
+                        ball_centre=np.stack([rep.series[n]["ball_centre_position"] for n in names]),
+                        hand_end=np.stack([rep.series[n]["hand_end_position"] for n in names])),
+        atomic_write_json(os.path.join(out, "summary.json"), summary(rep)),
+    ]
+
+
+def write_figures(rep: SweepReport, out: str, *, animation: bool = True) -> list:
+    """Graphs 1-15 per ball, hand acceleration and jerk, Figure 4 and the GIF; returns their paths."""
+    t, names, series = rep.t, rep.names, rep.series
+    figs = []
+    for i, n in enumerate(names):
+        rt = float(rep.rows[n]["release_time"])
+        verified = rep.solver[n]["verified"]
+        label = plotting.ball_label(n) + ("" if verified else f", NOT CONVERGED: {rep.solver[n]['status']}")
+        for kind, fig in (
+            ("joint_angles", plotting.plot_joint_angles(t, rep.res["q"][i], rt, f"Joint angle ({label})")),
+            ("velocity", plotting.plot_velocities(t, series[n], rt, f"Velocity ({label})", ball=n)),
+            ("joint_torque", plotting.plot_joint_torques(t, rep.taus[n], rt, f"Joint torque ({label})")),
+        ):
+            figs.append(plotting.save_figure(fig, os.path.join(out, f"{kind}_{n}.png")))
+    rts = {n: float(rep.rows[n]["release_time"]) for n in names}
+    figs.append(plotting.save_figure(plotting.plot_hand_acceleration(
+        t, {n: series[n]["hand_end_acceleration_norm"] for n in names}, release_times=rts),
+        os.path.join(out, "hand_acceleration.png")))
+    figs.append(plotting.save_figure(plotting.plot_hand_jerk(
+        t, {n: series[n]["hand_end_jerk_norm"] for n in names}, release_times=rts), os.path.join(out, "hand_jerk.png")))
+    unconverged = rep.unconverged
+    fig4_title = ("Converged pitching motion" if not unconverged else
+                  f"Optimised pitching motion (NOT CONVERGED: {', '.join(unconverged)})")
+    figs.append(plotting.save_figure(plotting.plot_stick_figures(
+        {n: series[n] for n in names}, t=t, window=(min(rts.values()) - 0.2, max(rts.values()) + 0.1),
+        title=fig4_title), os.path.join(out, "figure4_stick_figures.png")))
+    if animation:
+        figs.append(plotting.animate({n: series[n] for n in names},
+                                     {n: (f[0], f[1]) for n, f in rep.flights.items()},
+                                     os.path.join(out, "animation.gif")))
+    return figs
+
+
+def report_markdown(rep: SweepReport, figures) -> str:
+    """report.md: Table 3 against both readings, grouping, solver, events, plausibility, figures."""
+    names, rows, res = rep.names, rep.rows, rep.res
+    opt = "" if rep.optimisation_seconds is None else f" Optimisation {rep.optimisation_seconds:.1f} s on {rep.platform}."
+    lines = [f"# Ball sweep: optimised pitching motions for {len(names)} balls", "",
+             f"Initial motion: {rep.source}. Settings: {rep.settings}.{opt}", "",
+             "## Table 3 (ours, with the paper's value in brackets: reading R2, baseball .. American football)", "",
+             "```", analysis.table3_text(rows), "```", "",
+             "The same, with the paper's values in reading R1 (golf .. basketball; docs/model.md, \"Table 3\"):", "",
+             "```", analysis.table3_text(rows, paper=analysis.PAPER_TABLE3_R1), "```", "", "## Grouping", "",
+             f"Margin rule: the sign of v_ball - v_hand_end at release (boundary within +-{analysis.MARGIN_TOL:g} m/s); "
+             "the rate rule (sign of Table 3's bottom row with acceleration-phase overtaking) beside it for comparison.", "",
+             "| ball | ours (margin) | paper | agree | reason | rate rule |", "|---|---|---|---|---|---|"]
+    for r in rep.comparison:
+        lines.append(f"| {r['ball']} | {r['ours']} | {r['paper'] or '-'} | {'yes' if r['agree'] else 'no'} | "
+                     f"{rep.groups[r['ball']][1]} | {rep.rate_groups[r['ball']][0]} |")
+    n_agree = sum(1 for r in rep.comparison if r["agree"])
+    caveat = ("Differences from the paper can come from a different initial motion (a synthetic fastball or "
+              "another pitcher, not the paper's captured professional), our penalty shapes (C2 squared hinges) and "
+              "weight floors, the B-spline parameterisation, the optimisation budget (--quick runs are not converged) "
+              "and which of several neighbouring local optima the optimiser reaches (the objective is nonconvex: "
+              "different rounding, e.g. --batch, can end a ball in another one; docs/model.md, Convergence). "
+              "The model is not tuned to force the paper's answer.")
+    lead = (f"All {n_agree} balls fall in the paper's group." if n_agree == len(rep.comparison) else
+            f"{n_agree} of {len(rep.comparison)} balls fall in the paper's group.")
+    lines += ["", lead + " " + caveat, "",
+              "## Solver", "",
+              f"Converged means: the last inner BFGS loop ended at a relative gradient ||dE/dy||_inf / |E| below "
+              f"{REL_GRAD_TOL:g} per rad and the outer loop's last motion change max |d theta| was below "
+              f"{rep.config.outer_tol:g} rad; 'FD' says whether central finite differences of E along the gradient and "
+              "two random directions agree with autodiff there.", "",
+              "| ball | status | outer | BFGS iterations | rel. gradient [1/rad] | last change [rad] | FD | E | "
+              "release speed [m/s] | peak elbow [N m] | peak wrist [N m] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for i, n in enumerate(names):
+        b = rep.solver[n]
+        pk = np.asarray(res["peak_torque"][i])
+        lines.append(f"| {n} | {b['status']} | {b['outer_iterations']} | {b['iterations']} | {b['rel_grad_norm']:.2g} | "
+                     f"{b['last_change_rad']:.2g} | {'agree' if b['fd_check']['agrees'] else 'DISAGREE'} | "
+                     f"{float(res['value'][i]):.4g} | {float(rows[n]['ball_release_speed']):.2f} | "
+                     f"{max(pk[_ELBOW]):.1f} | {max(pk[_WRIST]):.1f} |")
+    if rep.unconverged:
+        lines += ["", f"**Not converged: {', '.join(rep.unconverged)}.** Their motions are where the budget stopped, "
+                  "not optima; read their rows of Table 3 and their figures with that in mind."]
+    checks = rep.event_checks
+    lines += ["", "## Pitch events against published ranges", "",
+              "Measured on each optimised motion (analysis.pitch_events; FC = release - 0.158 s); "
+              "`out` marks a value outside its published range (sources in presets.PUBLISHED_EVENT_RANGES "
+              "and docs/model.md).", "",
+              "| ball | " + " | ".join(f"{c['name']} [{c['unit']}] ({c['low']:g}-{c['high']:g})"
+                                      for c in checks[names[0]]) + " |",
+              "|---" * (len(checks[names[0]]) + 1) + "|"]
+    for n in names:
+        lines.append(f"| {n} | " + " | ".join(f"{c['value']:.4g}" + ("" if c["inside"] else " out")
+                                               for c in checks[n]) + " |")
+    lines += ["", "## Plausibility", ""]
+    if rep.flags:
+        lines += [f"- **{n}**: " + "; ".join(f) + " (outside physical ranges: presets.PLAUSIBLE_*)"
+                  for n, f in rep.flags.items()]
+    else:
+        lines.append(f"Every ball's release speed is below {presets.PLAUSIBLE_RELEASE_SPEED:g} m/s and every arm "
+                     f"joint torque below {presets.PLAUSIBLE_JOINT_TORQUE:g} N m.")
+    lines += ["", "## Figures", ""] + [f"![{os.path.basename(f)}]({os.path.basename(f)})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def remove_stale_outputs(out, names) -> list:
+    """Remove per-ball figures of balls not in ``names`` left by an earlier run in ``out``; returns their names."""
+    keep = {pattern.format(n) for pattern in PER_BALL_OUTPUTS for n in names}
+    gone = []
+    for pattern in PER_BALL_OUTPUTS:
+        for path in glob.glob(os.path.join(out, pattern.format("*"))):
+            if os.path.basename(path) not in keep:
+                os.remove(path)
+                gone.append(os.path.basename(path))
+    return sorted(gone)
+
+
+def write_all(rep: SweepReport, out_dir, *, animation: bool = True, progress=None) -> list:
+    """Every output of the main job in ``out_dir`` (created); returns the paths written.
+
+    Figures of balls no longer in the run are removed (one progress line says which).
+    """
+    out = os.path.abspath(os.fspath(out_dir))
+    os.makedirs(out, exist_ok=True)
+    files = write_data(rep, out)
+    figs = write_figures(rep, out, animation=animation)
+    stale = remove_stale_outputs(out, rep.names)
+    if stale and progress:
+        progress(f"removed {len(stale)} figure(s) of balls not in this run: {', '.join(stale)}")
+    files += figs
+    files.append(atomic_write_text(os.path.join(out, "report.md"), report_markdown(rep, figs)))
+    return files
