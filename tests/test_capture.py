@@ -443,7 +443,7 @@ def test_cli_bad_file_one_line_error(tmp_path, good_csv):
 
 def test_cli_prints_fit_and_writes_plot(tmp_path, good_csv, capsys):
     """The CLI's happy path, in-process (reuses the compiled fit; the error path runs as a subprocess above)."""
-    from experiments import import_capture
+    from jaxpitch.jobs import import_capture
 
     out = tmp_path / "out"
     assert import_capture.main([str(good_csv), "--out", str(out), "--no-filter", "--save-q"]) == 0

@@ -43,7 +43,7 @@ def cli(module, *args, env=None):
 ])
 def test_sweep_bad_arguments(tmp_path, capsys, monkeypatch, args, needle):
     """In-process through sweep_balls.main (the CLI's code path; two cases also as real processes below)."""
-    from experiments import sweep_balls
+    from jaxpitch.jobs import sweep_balls
 
     monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # main() installs a one-line printer
     try:
@@ -81,7 +81,7 @@ def test_unusable_compile_cache_falls_back_with_one_warning(tmp_path):
 
 
 def test_zero_byte_cache_entries_are_removed(tmp_path):
-    from experiments import sweep_balls
+    from jaxpitch.jobs import sweep_balls
 
     cache = tmp_path / "cache"
     cache.mkdir()
@@ -93,7 +93,7 @@ def test_zero_byte_cache_entries_are_removed(tmp_path):
 
 @pytest.mark.parametrize("spec, key", [("heavy:1000:0.1", "mass"), ("big:0.5:5", "radius"), ("dense:1.0:0.02", "density")])
 def test_custom_ball_outside_the_envelope_warns(spec, key):
-    from experiments import sweep_balls
+    from jaxpitch.jobs import sweep_balls
 
     args = sweep_balls.parse_args(["--ball", spec])
     with pytest.warns(UserWarning, match=rf"--ball {spec.split(':')[0]}: {key} .* outside the plausible"):
@@ -102,7 +102,7 @@ def test_custom_ball_outside_the_envelope_warns(spec, key):
 
 
 def test_custom_ball_inside_the_envelope_is_quiet():
-    from experiments import sweep_balls
+    from jaxpitch.jobs import sweep_balls
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -205,7 +205,7 @@ def test_a_full_disk_names_the_file_and_keeps_the_old_one(tmp_path, capsys):
     """ENOSPC while writing: the error names the output, the earlier file is intact, no temporary is left."""
     import errno
 
-    from experiments.cli import EXIT_BAD_INPUT, run_guarded
+    from jaxpitch.jobs.cli import EXIT_BAD_INPUT, run_guarded
     from jaxpitch.files import atomic_write_text, atomic_write_with
 
     target = tmp_path / "table3.csv"

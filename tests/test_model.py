@@ -129,7 +129,7 @@ def test_the_joint_layout_is_read_from_the_model():
     pattern = re.compile(r"slice\(5|\[:5\]|\[5:\]|\[5:12\]|range\(5, 12\)|range\(7\)|, 7\)\)|\(n_b, [57]\)|"
                          r"jnp\.arange\(12\)|N_JOINTS = 12")
     offenders = []
-    for path in sorted([*root.glob("jaxpitch/*.py"), *root.glob("experiments/*.py")]):
+    for path in sorted([*root.glob("jaxpitch/**/*.py"), *root.glob("experiments/*.py")]):
         if path.name in ("model.py", "capture.py"):
             continue
         for i, line in enumerate(path.read_text().splitlines(), 1):

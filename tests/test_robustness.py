@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from experiments import robustness
+from jaxpitch.jobs import robustness
 from jaxpitch import presets
 
 #: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.

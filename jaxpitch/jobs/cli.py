@@ -1,4 +1,4 @@
-"""What the command-line entry points share: one-line errors and warnings, one exit status.
+"""What the command-line jobs share: one-line errors and warnings, one exit status.
 
 Every command (``sweep_balls``, ``import_capture``, ``robustness``) reports a bad argument
 or a bad input file in ONE stderr line ``<name>: error: ...`` with exit status

@@ -1,0 +1,229 @@
+"""How robust is the paper's grouping of balls? The 8-ball labels over a grid of settings.
+
+    python -m experiments.robustness [--out results/robustness] [--runs NAMES] [--balls NAMES]
+
+For every run of the grid (:data:`GRID`: the default motion with the main
+job's settings, a short budget, 30 B-splines, and both captured OBP pitches as
+the initial motion; plus each initial motion WITHOUT optimisation, which
+separates the labels that geometry gives from those that adaptation gives)
+and every "end of hand" point (:data:`jaxpitch.presets.HAND_END_POINTS`:
+metacarpal heads, palm centre, fingertip), the balls are labelled by the
+margin rule (:func:`jaxpitch.analysis.group_balls`, the default) and, for
+comparison, by the rate rule. Writes ``robustness.csv`` (one row per run,
+hand-end point and ball) and ``robustness.md`` (per ball its label in every
+run and how often it agrees with the paper), atomically. Each optimisation run
+keeps its own checkpoint under ``runs/<run>/``, so an interrupted study
+resumes where it stopped (finished runs are not redone).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import os
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # entry point: float64 for the dynamics and the optimiser
+
+import numpy as np  # noqa: E402
+
+from jaxpitch.jobs.cli import ArgumentParser, run_guarded  # noqa: E402
+from jaxpitch import presets  # noqa: E402
+
+#: Where the captured pitches are read from (never copied into the repository).
+CAPTURE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), os.pardir,
+                            "shared", "data", "obp", "landmarks_1031.csv")
+
+#: The main job's settings (jaxpitch/jobs/sweep_balls.py FULL) and the variations.
+_FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
+#: name -> (initial motion: "default" or an OBP pitch id, settings dict or None = no optimisation).
+GRID = {
+    "default_initial": ("default", None),
+    "default": ("default", _FULL),
+    "short_budget": ("default", dict(_FULL, max_iter=300, max_outer=3)),
+    "basis_30": ("default", dict(_FULL, n_basis=30)),
+    "capture_1031_2_initial": ("1031_2", None),
+    "capture_1031_2": ("1031_2", _FULL),
+    "capture_1031_3_initial": ("1031_3", None),
+    "capture_1031_3": ("1031_3", _FULL),
+}
+def parse_args(argv=None):
+    p = ArgumentParser(prog="python -m experiments.robustness", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", metavar="DIR", default=os.path.join("results", "robustness"),
+                   help="output folder (default results/robustness/)")
+    p.add_argument("--runs", metavar="NAMES", help=f"comma-separated subset of the grid (default all: {','.join(GRID)})")
+    p.add_argument("--balls", metavar="NAMES",
+                   help=f"comma-separated subset of the Table 2 balls (default all: {','.join(presets.BALL_ORDER)})")
+    p.add_argument("--capture", metavar="FILE", default=os.path.normpath(CAPTURE_FILE),
+                   help="OBP joint-centre CSV of the captured runs (default ../shared/data/obp/landmarks_1031.csv)")
+    p.add_argument("--max-iter", type=int, metavar="N", help="override every optimised run's BFGS iterations per inner loop")
+    p.add_argument("--max-outer", type=int, metavar="N", help="override every optimised run's outer iterations")
+    p.add_argument("--n-basis", type=int, metavar="K", help="override every optimised run's B-splines per joint")
+    return p.parse_args(argv)
+
+
+def _names(text, known, what):
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError(f"--{what}: expected at least one name, got {text!r}")
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"--{what}: unknown {', '.join(unknown)}; known: {', '.join(known)}")
+    return list(dict.fromkeys(names))
+
+
+def _initial(source, capture, cache):
+    """(arm, motion, description) of an initial motion; captures are fitted once."""
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import default_motion
+
+    if source not in cache:
+        if source == "default":
+            arm = default_arm()
+            cache[source] = (arm, default_motion(arm), "jaxpitch default fastball")
+        else:
+            from jaxpitch.capture import load_motion
+
+            if not os.path.isfile(capture):
+                raise FileNotFoundError(f"--capture: file not found: {capture}")
+            motion, fit = load_motion(capture, pitch=source, return_fit=True)
+            cache[source] = (fit.arm, motion, f"OBP pitch {source}")
+    return cache[source]
+
+
+def _labels(arm, t, qs, names, balls):
+    """Per hand-end point: Table 3 rows and labels (margin and rate rules) of motions qs (B, N, 12)."""
+    from jaxpitch import analysis
+    from jaxpitch.model import scale_arm
+    from jaxpitch.motion import Motion
+
+    out = {}
+    for point, frac in presets.HAND_END_POINTS.items():
+        arm_h = scale_arm(arm, hand_end=frac * float(arm.stature))
+        rows = {}
+        for i, n in enumerate(names):
+            s = analysis.kinematic_series(arm_h, Motion(t=t, q=qs[i]), balls[n])
+            rows[n] = analysis.table3_row(s["t"], s, s["release"])
+        out[point] = (rows, analysis.group_balls_explained(rows), analysis.group_balls(rows, rule="rate"))
+    return out
+
+
+def main(argv=None) -> int:
+    return run_guarded("robustness", _run, parse_args(argv))
+
+
+def _run(args) -> int:
+    from jaxpitch import analysis, bfgs
+    from jaxpitch.balls import BALLS
+    from jaxpitch.files import atomic_write_text
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, status_name
+    from jaxpitch.sweep import run_sweep
+
+    runs = _names(args.runs, list(GRID), "runs") if args.runs is not None else list(GRID)
+    names = _names(args.balls, list(BALLS), "balls") if args.balls is not None else list(presets.BALL_ORDER)
+    for k in ("max_iter", "max_outer", "n_basis"):
+        v = getattr(args, k)
+        if v is not None and v < 1:
+            raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
+    balls = {n: BALLS[n] for n in names}
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    print(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
+    t0 = time.perf_counter()
+    cache, results, skipped = {}, {}, {}
+    for k, run in enumerate(runs, 1):
+        source, settings = GRID[run]
+        if source != "default" and not os.path.isfile(args.capture):
+            skipped[run] = f"capture file not found: {args.capture}"
+            print(f"  [{k}/{len(runs)}] {run}: skipped ({skipped[run]})")
+            continue
+        arm, motion, desc = _initial(source, args.capture, cache)
+        if settings is None:
+            qs = np.broadcast_to(np.asarray(motion.q), (len(names),) + motion.q.shape)
+            status = ["not optimised"] * len(names)
+            settings_txt = "no optimisation"
+        else:
+            s = dict(settings)
+            for key in ("max_iter", "max_outer", "n_basis"):
+                if getattr(args, key) is not None:
+                    s[key] = getattr(args, key)
+            config = OptimizeConfig(objective=ObjectiveSettings(n_basis=s["n_basis"]),
+                                    inner=bfgs.BFGSSettings(max_iter=s["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
+                                    max_outer=s["max_outer"])
+            settings_txt = f"{s['n_basis']} B-splines, <= {s['max_iter']} BFGS iterations, <= {s['max_outer']} outer"
+            print(f"  [{k}/{len(runs)}] {run}: {desc}, {settings_txt} ...", flush=True)
+            res = run_sweep(arm, motion, balls, config, out_dir=os.path.join(out, "runs", run), resume=True,
+                            progress=lambda line: print("      " + line, flush=True))
+            qs = res["q"]
+            status = [status_name(v) for v in res["status"]]
+        labels = _labels(arm, motion.t, qs, names, balls)
+        results[run] = dict(source=desc, settings=settings_txt, status=status, labels=labels)
+        fing = labels["fingertip"][1]
+        print(f"  [{k}/{len(runs)}] {run} ({time.perf_counter() - t0:.0f} s): "
+              + ", ".join(f"{n} {fing[n][0]}" for n in names), flush=True)
+
+    csv_text, md_text = _tables(runs, names, results, skipped)
+    atomic_write_text(os.path.join(out, "robustness.csv"), csv_text)
+    atomic_write_text(os.path.join(out, "robustness.md"), md_text)
+    print(f"\n{md_text}\nwrote robustness.csv and robustness.md to {out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _tables(runs, names, results, skipped):
+    from jaxpitch import analysis
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["run", "initial_motion", "settings", "hand_end", "ball", "status", "label", "paper", "agree",
+                "release_margin_mps", "margin_window_min_mps", "margin_window_max_mps", "hand_ball_rate_mps2",
+                "rate_rule_label", "reason"])
+    done = [r for r in runs if r in results]
+    for run in done:
+        r = results[run]
+        for point, (rows, expl, rate) in r["labels"].items():
+            for i, n in enumerate(names):
+                lab, why = expl[n]
+                row = rows[n]
+                w.writerow([run, r["source"], r["settings"], point, n, r["status"][i], lab,
+                            analysis.PAPER_GROUPS.get(n, ""), lab == analysis.PAPER_GROUPS.get(n),
+                            f"{row['release_margin']:.4f}", f"{row['margin_window_min']:.4f}",
+                            f"{row['margin_window_max']:.4f}", f"{row['hand_ball_rate']:.4g}", rate[n], why])
+    md = ["# Robustness of the grouping", "",
+          "Labels by the margin rule (ball-centre minus hand-end speed at release, docs/model.md \"Grouping\"); "
+          "`*` marks a run whose optimisation did not converge for that ball. Runs:", ""]
+    for run in runs:
+        if run in results:
+            md.append(f"- `{run}`: {results[run]['source']}, {results[run]['settings']}")
+        else:
+            md.append(f"- `{run}`: skipped, {skipped.get(run, 'not run')}")
+    for point in presets.HAND_END_POINTS:
+        md += ["", f"## Hand end at the {point.replace('_', ' ')}", "",
+               "| ball | paper | " + " | ".join(done) + " | agree |", "|---" * (len(done) + 3) + "|"]
+        for i, n in enumerate(names):
+            cells, agree = [], 0
+            for run in done:
+                r = results[run]
+                lab = r["labels"][point][1][n][0]
+                agree += lab == analysis.PAPER_GROUPS.get(n)
+                star = "*" if r["status"][i] not in ("converged", "not optimised") else ""
+                cells.append(lab + star)
+            md.append(f"| {n} | {analysis.PAPER_GROUPS.get(n, '-')} | " + " | ".join(cells) + f" | {agree}/{len(done)} |")
+        totals = [sum(results[run]["labels"][point][1][n][0] == analysis.PAPER_GROUPS.get(n) for n in names)
+                  for run in done]
+        md.append("| **balls agreeing** | | " + " | ".join(f"{v}/{len(names)}" for v in totals) + " | |")
+    md += ["", "## Rate rule (Table 3's bottom row with acceleration-phase overtaking), fingertip", "",
+           "| ball | paper | " + " | ".join(done) + " |", "|---" * (len(done) + 2) + "|"]
+    for n in names:
+        md.append(f"| {n} | {analysis.PAPER_GROUPS.get(n, '-')} | "
+                  + " | ".join(results[run]["labels"]["fingertip"][2][n] for run in done) + " |")
+    return buf.getvalue(), "\n".join(md) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,246 @@
+"""The paper's experiment: optimise the same initial pitch for the 8 balls of Table 2.
+
+    python -m experiments.sweep_balls [--quick] [--out results/sweep_balls]
+
+Optimises the initial motion (default: jaxpitch's embedded fastball; or an
+imported capture) for every ball in one compiled program, then
+writes into the output folder (each file atomically): table3.csv/.md,
+summary.json, motions.npz, the figures (graphs 1-15, Figure 4), an animation and
+report.md. Progress is printed per outer iteration; ``--resume`` continues an
+interrupted run from its last finished outer iteration. Compiled programs are
+kept in a persistent cache (``--compile-cache``, default
+``$JAXPITCH_CACHE_DIR`` or ``~/.cache/jaxpitch/xla``), so a rerun with the same
+settings skips most of the compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import re
+import sys
+import time
+import warnings
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # entry point: float64 for the dynamics and the optimiser
+
+from jaxpitch.jobs.cli import ArgumentParser, run_guarded  # noqa: E402
+from jaxpitch import bfgs, presets  # noqa: E402
+
+QUICK = dict(n_basis=12, max_iter=15, max_outer=1)
+FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
+#: Exit status when a ball did not reach a verified stationary point (without --allow-unconverged).
+EXIT_UNCONVERGED = 3
+#: Ball names become file names (joint_angles_<name>.png, ...): letters, digits, _ . - only.
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+def parse_args(argv=None):
+    p = ArgumentParser(prog="python -m experiments.sweep_balls", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--initial-motion", metavar="FILE",
+                   help="initial motion from a capture file (OBP joint-centre CSV, C3D, or a CSV of theta0..theta11) "
+                        "instead of the embedded default fastball")
+    p.add_argument("--pitch", metavar="ID", help="pitch id inside --initial-motion when it holds several (e.g. 1031_2)")
+    p.add_argument("--handedness", choices=("right", "left"),
+                   help="throwing hand of the --initial-motion capture (default: its sidecar, else detected from the data)")
+    p.add_argument("--stature", type=float, metavar="M",
+                   help="body height [m] of the --initial-motion subject (default: its sidecar / file name / estimated)")
+    p.add_argument("--balls", metavar="NAMES",
+                   help=f"comma-separated subset of the Table 2 balls (default all: {','.join(presets.BALL_ORDER)})")
+    p.add_argument("--ball", metavar="NAME:MASS_KG:RADIUS_M", action="append", default=[],
+                   help="add a custom sphere, e.g. --ball medicine:1.0:0.10 (repeatable)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"a short run (under a minute, not converged; implies --allow-unconverged): "
+                        f"{QUICK['n_basis']} splines per joint, {QUICK['max_iter']} BFGS iterations, "
+                        f"{QUICK['max_outer']} outer iteration")
+    p.add_argument("--allow-unconverged", action="store_true",
+                   help=f"exit 0 even when a ball did not converge (default: exit {EXIT_UNCONVERGED} with a one-line "
+                        "reason; the outputs are written either way, with every ball's status)")
+    p.add_argument("--out", metavar="DIR", default=os.path.join("results", "sweep_balls"),
+                   help="output folder (default results/sweep_balls/)")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    p.add_argument("--max-outer", type=int, metavar="N", help="outer iterations (weight renewals) at most")
+    p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
+    p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+    p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
+                       "JAXPITCH_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxpitch", "xla")),
+                   help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
+    p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
+    p.add_argument("--batch", type=int, default=1, metavar="B",
+                   help="balls vmapped together (default 1: one after another, as fast on a CPU and quicker to compile; "
+                        "the number of balls on an accelerator)")
+    return p.parse_args(argv)
+
+
+def build_balls(args) -> dict:
+    """The balls to sweep: a Table 2 subset plus custom spheres (ValueError on bad input)."""
+    from jaxpitch.balls import BALLS, make_ball
+
+    if args.balls is not None:
+        names = [n.strip() for n in args.balls.split(",") if n.strip()]
+        if not names:
+            raise ValueError(f"--balls: expected comma-separated ball names, got {args.balls!r} (no balls)")
+        unknown = [n for n in names if n not in BALLS]
+        if unknown:
+            raise ValueError(f"--balls: unknown ball(s) {', '.join(unknown)}; known: {', '.join(BALLS)}")
+        balls = {n: BALLS[n] for n in names}
+    else:
+        balls = dict(BALLS) if not args.ball else {}
+    for spec in args.ball:
+        parts = spec.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"--ball: expected NAME:MASS_KG:RADIUS_M, got {spec!r}")
+        name, mass, radius = parts
+        if not SAFE_NAME.fullmatch(name) or ".." in name:
+            raise ValueError(f"--ball {spec!r}: the name becomes a file name; use letters, digits, _ . - "
+                             "(up to 64, starting with a letter or digit)")
+        if name in BALLS:
+            raise ValueError(f"--ball {spec!r}: {name!r} is a Table 2 ball, compared with the paper's; "
+                             f"give the custom ball another name (e.g. {name}_custom)")
+        if name in balls:
+            raise ValueError(f"--ball {spec!r}: a ball named {name!r} is given twice")
+        try:
+            mass_f, radius_f = float(mass), float(radius)
+        except ValueError:
+            raise ValueError(f"--ball {spec!r}: mass and radius must be numbers (kg, m)") from None
+        balls[name] = make_ball(name, mass_f, radius_f)
+        _warn_envelope(name, mass_f, radius_f)
+    if not balls:
+        raise ValueError("no balls to sweep")
+    return balls
+
+
+def _warn_envelope(name, mass, radius):
+    """Warn when a custom sphere lies outside presets.BALL_ENVELOPE (mass, radius, density)."""
+    import math
+
+    density = mass / (4.0 / 3.0 * math.pi * radius**3)
+    for key, value, unit in (("mass", mass, "kg"), ("radius", radius, "m"), ("density", density, "kg/m^3")):
+        lo, hi = presets.BALL_ENVELOPE[key]
+        if not lo <= value <= hi:
+            warnings.warn(f"--ball {name}: {key} {value:.4g} {unit} is outside the plausible {lo:g}-{hi:g} {unit} "
+                          "(presets.BALL_ENVELOPE, about 2x the span of Table 2); the results may be far outside "
+                          "what a human arm can do", UserWarning, stacklevel=2)
+
+
+def _setup_compile_cache(folder):
+    """Use ``folder`` as JAX's persistent compile cache, or warn in one line and go on without it."""
+    try:
+        os.makedirs(folder, exist_ok=True)
+        probe = os.path.join(folder, f".probe-{os.getpid()}")
+        with open(probe, "wb") as f:
+            f.write(b"ok")
+        os.remove(probe)
+        for entry in glob.glob(os.path.join(folder, "*")):  # 0-byte entries a full disk left behind
+            if os.path.isfile(entry) and os.path.getsize(entry) == 0:
+                os.remove(entry)
+    except OSError as e:
+        warnings.warn(f"--compile-cache {folder}: not usable ({e.strerror or e}); continuing without a compile "
+                      "cache (every run compiles afresh)", UserWarning, stacklevel=2)
+        return False
+    jax.config.update("jax_compilation_cache_dir", folder)
+    return True
+
+
+def initial_motion(args, arm):
+    """The default motion or the imported capture (errors name the file)."""
+    from jaxpitch.motion import default_motion
+
+    if not args.initial_motion:
+        for opt in ("pitch", "handedness", "stature"):
+            if getattr(args, opt) is not None:
+                raise ValueError(f"--{opt}: only applies to a capture; give it with --initial-motion FILE")
+        return default_motion(arm), arm, "jaxpitch default fastball (docs/model.md)"
+    if not os.path.exists(args.initial_motion):
+        raise ValueError(f"--initial-motion: file not found: {args.initial_motion}")
+    from jaxpitch.capture import load_motion
+
+    motion, fit = load_motion(args.initial_motion, pitch=args.pitch, handedness=args.handedness,
+                              stature=args.stature, return_fit=True)
+    for k, (v, src) in fit.assumed.items():
+        print(f"  capture {k}: {v} ({src})")
+    return motion, fit.arm, f"{args.initial_motion}" + (f" pitch {args.pitch}" if args.pitch else "")
+
+
+def main(argv=None) -> int:
+    return run_guarded("sweep_balls", _run, parse_args(argv))
+
+
+def _run(args) -> int:
+    from jaxpitch import report
+    from jaxpitch.model import default_arm
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig
+    from jaxpitch.sweep import run_sweep
+
+    t_start = time.perf_counter()
+    if not args.no_compile_cache:
+        # JAX's persistent compilation cache: programs that took > 1 s to compile are
+        # stored on disk and reused by later runs with the same settings (optional).
+        _setup_compile_cache(args.compile_cache)
+    balls = build_balls(args)
+    arm = default_arm()
+    motion, arm, source = initial_motion(args, arm)
+    mode = dict(QUICK if args.quick else FULL)
+    if args.batch < 1:
+        raise ValueError(f"--batch: expected a positive integer, got {args.batch}")
+    for k in ("max_outer", "max_iter", "n_basis"):
+        v = getattr(args, k)
+        if v is not None:
+            if v < 1:
+                raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
+            mode[k] = v
+    config = OptimizeConfig(
+        objective=ObjectiveSettings(n_basis=mode["n_basis"]),
+        inner=bfgs.BFGSSettings(max_iter=mode["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
+        max_outer=mode["max_outer"],
+    )
+    allow_unconverged = args.allow_unconverged or args.quick
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    from jaxpitch.files import remove_stale_temporaries
+
+    stale = remove_stale_temporaries(out)
+    if stale:
+        print(f"  removed {len(stale)} temporary file(s) an interrupted run left in {out}")
+    print(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
+    print(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations per inner loop, "
+          f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
+          f"and motion change < {config.outer_tol:g} rad; output {out}")
+    print("  compiling the optimiser (once per settings)...", flush=True)
+    res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
+                    progress=lambda s: print("  " + s, flush=True))
+    t_opt = time.perf_counter() - t_start
+    print(f"  optimised in {t_opt:.1f} s", flush=True)
+    rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
+                         progress=lambda s: print("  " + s, flush=True))
+    for n, f in rep.flags.items():
+        print(f"sweep_balls: warning: {n}: " + "; ".join(f) + " (outside physical ranges)", file=sys.stderr)
+    files = report.write_all(rep, out, animation=not args.no_animation, progress=lambda s: print("  " + s))
+    _, md_text = report.table3_files(rep.names, rep.rows)
+    names, solver, unconverged = rep.names, rep.solver, rep.unconverged
+
+    print()
+    print(md_text)
+    print("grouping (ours vs paper):")
+    for r in rep.comparison:
+        print(f"  {r['ball']:18s} {r['ours']:9s} paper {str(r['paper'] or '-'):9s} {'agree' if r['agree'] else 'DIFFER'}")
+    print(f"\nwrote {len(files)} files to {out} in {time.perf_counter() - t_start:.1f} s")
+    if unconverged:
+        msg = (f"{len(unconverged)} of {len(names)} balls did not converge: "
+               + ", ".join(f"{n} ({solver[n]['status']})" for n in unconverged))
+        if allow_unconverged:
+            print(f"sweep_balls: warning: {msg}", file=sys.stderr)
+        else:
+            print(f"sweep_balls: error: {msg} (outputs written; --allow-unconverged to accept)", file=sys.stderr)
+            return EXIT_UNCONVERGED
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
