@@ -42,6 +42,7 @@ differentiated path; tests/test_objective.py checks it with finite differences).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -362,17 +363,25 @@ def make_args(arm, motion: Motion, ball, settings: ObjectiveSettings = Objective
 
     Also computes what y never moves: the trunk's motion (theta0..4) and the
     initial arm joints with their derivatives, and the B-splines' derivatives.
+    One compiled program (:func:`_precompute`, jitted: run op by op it took
+    ~13 s on first use and 0.8 s after), inlined when called under a trace.
     """
+    args = _precompute(arm, motion, ball, settings, weights is None)
+    return args if weights is None else dataclasses.replace(args, weights=jnp.asarray(weights))
+
+
+@functools.partial(jax.jit, static_argnames=("settings", "with_weights"))
+def _precompute(arm, motion: Motion, ball, settings: ObjectiveSettings, with_weights: bool) -> ObjectiveArgs:
+    """The body of :func:`make_args` (weights by the paper's rule when ``with_weights``, else ones)."""
     trunk, _, arm0 = _trunk_and_arm(arm, motion)
     basis = basis_t = None
     if settings.parameterization == "bspline":
         basis = jnp.asarray(bspline_basis(motion.t, settings.n_basis), dtype=motion.q.dtype)
         bd, bdd = derivatives(basis, motion.t[1] - motion.t[0])
         basis_t = jnp.concatenate([basis.T, bd.T, bdd.T], axis=1)
-    args = ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis,
-                         weights=jnp.ones(N_TERMS, dtype=motion.q.dtype), trunk=trunk, arm0=arm0,
-                         basis_t=basis_t, settings=settings)
-    if weights is None:
+    weights = jnp.ones(N_TERMS, dtype=motion.q.dtype)
+    if with_weights:
         vals = terms_of_arm(arm, trunk, motion.t, arm0, ball, settings).values
         weights = normalise_weights(vals, motion.t[-1] - motion.t[0], settings)
-    return dataclasses.replace(args, weights=jnp.asarray(weights))
+    return ObjectiveArgs(arm=arm, ball=ball, t=motion.t, q0=motion.q, basis=basis, weights=weights, trunk=trunk,
+                         arm0=arm0, basis_t=basis_t, settings=settings)
