@@ -183,12 +183,12 @@ def test_fit_geometry_matches_core_kinematics():
     arm = scale_arm(default_arm(), upper_arm=0.33, forearm=0.29)
     hp = jnp.array([0.06, 0.0, 0.0])
     qs = jnp.asarray(np.random.default_rng(0).normal(size=(4, 12)))
-    p, jac = jax.jit(jax.vmap(lambda q: capture._points_and_jacobian(arm, hp, q)))(qs)
+    p, jac = jax.jit(jax.vmap(lambda q: capture.fit._points_and_jacobian(arm, hp, q)))(qs)
     pose = jax.jit(lambda q: forward_kinematics(arm, q))(qs)
     hand = pose.wrist + jnp.einsum("tij,j->ti", pose.transforms[:, 11, :3, :3], hp)
     ref = jnp.stack([pose.hip, pose.shoulder, pose.elbow, pose.wrist, hand], axis=1)
     np.testing.assert_allclose(np.asarray(p), np.asarray(ref), atol=1e-12)
-    ref_jac = jax.jit(jax.vmap(jax.jacfwd(lambda q: capture._points_rh(arm, hp, q))))(qs)
+    ref_jac = jax.jit(jax.vmap(jax.jacfwd(lambda q: capture.fit._points_rh(arm, hp, q))))(qs)
     np.testing.assert_allclose(np.asarray(jac), np.asarray(ref_jac), atol=1e-12)
 
 
@@ -623,16 +623,16 @@ def test_fit_joint_limits_pull_a_hyperextended_elbow_back(monkeypatch):
     hand_point = jnp.asarray(arm.hand_end) * (HAND_DIST / float(jnp.linalg.norm(arm.hand_end)))
     q_true = jnp.zeros(12).at[2].set(0.9).at[6].set(math.radians(90.0)).at[8].set(math.radians(-45.0))
     q_true = q_true.at[9].set(capture.DEFAULT_PRONATION)
-    meas = capture._points_rh(arm, hand_point, q_true)
+    meas = capture.fit._points_rh(arm, hand_point, q_true)
     weights = jnp.ones(5)
 
     def fit():
-        lm = jax.jit(lambda q0: capture._lm(arm, hand_point, meas, weights, capture.DEFAULT_PRONATION,
+        lm = jax.jit(lambda q0: capture.fit._lm(arm, hand_point, meas, weights, capture.DEFAULT_PRONATION,
                                             jnp.ones(12), q0, 60))
         return math.degrees(float(lm(q_true)[0][8]))
 
     with_limits = fit()
-    monkeypatch.setattr(capture, "LIMIT_WEIGHT", 0.0)
+    monkeypatch.setattr(capture.fit, "LIMIT_WEIGHT", 0.0)  # the module whose global the fit reads
     without = fit()
     assert without == pytest.approx(-45.0, abs=0.1)
     assert with_limits > -45.0 + 1.0

@@ -119,7 +119,7 @@ def test_the_joint_layout_is_read_from_the_model():
     """No module but model.py types the trunk/arm split or the joint count (issue 14).
 
     A scan for the literals a retyped layout shows up as: slices and ranges at 5 and 12, reshapes
-    to 7 columns, (n, 7) / (n, 5) shapes. capture.py's staged fit (joint subsets per stage) is the
+    to 7 columns, (n, 7) / (n, 5) shapes. jaxpitch/capture/'s staged fit (joint subsets per stage) is the
     documented exception (docs/architecture.md, "The layout").
     """
     import pathlib
@@ -130,7 +130,7 @@ def test_the_joint_layout_is_read_from_the_model():
                          r"jnp\.arange\(12\)|N_JOINTS = 12")
     offenders = []
     for path in sorted([*root.glob("jaxpitch/**/*.py"), *root.glob("experiments/*.py")]):
-        if path.name in ("model.py", "capture.py"):
+        if path.name == "model.py" or path.parent.name == "capture":
             continue
         for i, line in enumerate(path.read_text().splitlines(), 1):
             code = line.split("#")[0]
