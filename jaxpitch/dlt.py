@@ -21,6 +21,10 @@ Functions
 - :func:`projection_matrix` / :func:`params_from_projection_matrix`: convert
   between the 11 parameters and a 3 x 4 projection matrix.
 
+From files: ``python -m experiments.reconstruct`` (:mod:`jaxpitch.jobs.reconstruct`) calibrates
+each camera from a control-point CSV, reconstructs digitised joint centres and writes the
+joint-centre CSV that :func:`jaxpitch.capture.load_motion` imports.
+
 All functions take numpy or jax arrays and return jax arrays; they are written
 with ``jax.numpy`` and can be wrapped in ``jax.jit`` / ``jax.vmap``. Input
 checks that only need shapes (static under tracing) always run and raise
