@@ -24,14 +24,15 @@ from jaxpitch.files import atomic_write_with
 from jaxpitch.model import ARM, JOINT_NAMES, N_ARM, N_JOINTS, N_TRUNK
 
 __all__ = [
-    "ARM_JOINTS", "BALL_COLORS", "DEFAULT_BALL_COLOR", "JOINT_COLORS", "POINT_STYLES", "STICK_POINTS",
+    "ARM_JOINTS", "BALL_COLORS", "DEFAULT_BALL_COLOR", "EXTRA_BALL_COLORS", "JOINT_COLORS", "POINT_STYLES", "STICK_POINTS",
     "animate", "ball_label", "plot_hand_acceleration", "plot_hand_jerk", "plot_joint_angles",
     "plot_joint_torques", "plot_stick_figures", "plot_velocities", "save_figure",
 ]
 
 #: One colour per ball, keyed by presets.BALL_ORDER: the Okabe-Ito palette
 #: (Okabe M., Ito K. (2008) Color Universal Design) without its yellow, which is
-#: too faint on white, plus a mid grey as the eighth colour.
+#: too faint on white, plus Tol's wine as the eighth colour (a grey would match
+#: the elbow's and wrist's greys of the velocity graphs).
 BALL_COLORS = dict(zip(presets.BALL_ORDER, (
     "#0072B2",  # baseball: blue
     "#E69F00",  # golf: orange
@@ -40,8 +41,12 @@ BALL_COLORS = dict(zip(presets.BALL_ORDER, (
     "#CC79A7",  # softball: reddish purple
     "#D55E00",  # handball: vermillion
     "#000000",  # american_football: black
-    "#8C8C8C",  # basketball: grey
+    "#882255",  # basketball: wine (Tol 2021, muted)
 )))
+#: Colours of balls outside Table 2, in the order they come: the rest of Paul Tol's colour-blind
+#: safe "muted" scheme (Tol P. (2021) Colour Schemes, SRON/EPS/TN/09-002), none of them in
+#: BALL_COLORS; past these the cycle repeats.
+EXTRA_BALL_COLORS = ("#332288", "#117733", "#999933", "#CC6677", "#AA4499", "#44AA99", "#DDCC77", "#88CCEE")
 
 #: Arm joints theta5..theta11 (indices into q and tau).
 ARM_JOINTS = tuple(range(N_TRUNK, N_JOINTS))
@@ -70,9 +75,21 @@ def ball_label(name: str) -> str:
     return name.replace("_", " ").capitalize()
 
 
+#: Colours given to balls outside Table 2 so far, so a ball keeps its colour in every figure.
+_EXTRA_ASSIGNED: dict = {}
+
+
 def _color(name: str, i: int = 0) -> str:
-    """Colour of a ball (fallback: the palette in order)."""
-    return BALL_COLORS.get(name, list(BALL_COLORS.values())[i % len(BALL_COLORS)])
+    """Colour of a ball: its Table 2 colour, else the next of EXTRA_BALL_COLORS on first sight (kept after).
+
+    ``i`` (its position among the plotted balls) is unused; kept for the callers' signature.
+    """
+    del i
+    if name in BALL_COLORS:
+        return BALL_COLORS[name]
+    if name not in _EXTRA_ASSIGNED:
+        _EXTRA_ASSIGNED[name] = EXTRA_BALL_COLORS[len(_EXTRA_ASSIGNED) % len(EXTRA_BALL_COLORS)]
+    return _EXTRA_ASSIGNED[name]
 
 
 def _figure(figsize=(6.4, 4.0), dpi=100, layout="constrained"):

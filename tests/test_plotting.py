@@ -43,9 +43,25 @@ def _units(fig, x_unit, y_unit):
     assert ax.get_legend() is not None
 
 
+#: Smallest RGB distance (0-255 per channel) between a ball's colour and a point's grey.
+MIN_COLOUR_DISTANCE = 40.0
+
+
 def test_ball_colors_cover_ball_order_and_are_distinct():
     assert tuple(pl.BALL_COLORS) == presets.BALL_ORDER
     assert len(set(pl.BALL_COLORS.values())) == len(presets.BALL_ORDER)
+    # no ball's colour is close to the greys of the velocity graphs' points (the basketball's grey
+    # was 24 RGB units from the elbow's)
+    def rgb(c):
+        return np.array([int(c[k:k + 2], 16) for k in (1, 3, 5)], float)
+
+    for ball, c in pl.BALL_COLORS.items():
+        for point, st in pl.POINT_STYLES.items():
+            assert np.linalg.norm(rgb(c) - rgb(st["color"])) > MIN_COLOUR_DISTANCE, (ball, point)
+    # balls beyond Table 2 get colours of their own, the same in every figure
+    extra = [pl._color(f"custom{k}", 0) for k in range(3)]
+    assert len(set(extra)) == 3 and not set(extra) & set(pl.BALL_COLORS.values())
+    assert pl._color("custom1", 5) == extra[1]
 
 
 def test_time_series_plots_are_labelled_with_units():
