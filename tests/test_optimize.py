@@ -1,6 +1,5 @@
 """The nested optimisation on the real objective: convergence to verified stationary points, statuses, pieces."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp

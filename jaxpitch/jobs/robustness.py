@@ -118,7 +118,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from jaxpitch import analysis, bfgs
+    from jaxpitch import bfgs
     from jaxpitch.balls import BALLS
     from jaxpitch.files import atomic_write_text
     from jaxpitch.objective import ObjectiveSettings
