@@ -26,7 +26,6 @@ Bad files give one error line naming the file and the problem (exit status 2).
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 
@@ -48,34 +47,31 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def _rows(path, columns):
-    """The rows of a CSV as dicts, after checking the header has ``columns``; CaptureError names the file."""
+def _table(path, numeric, labels) -> dict:
+    """The columns of a CSV: ``numeric`` ones as finite float arrays, ``labels`` as stripped strings.
+
+    Read by the capture readers' CSV helpers (BOM, unreadable text, non-numeric and empty
+    values: a CaptureError naming the file, the column and the 0-based rows).
+    """
     from jaxpitch.capture import CaptureError
+    from jaxpitch.capture.filters import _check_finite
+    from jaxpitch.capture.readers import _column, _read_csv
 
     if not os.path.isfile(path):
         raise CaptureError(f"{path}: file not found")
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        reader = csv.DictReader(f)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        missing = [c for c in columns if c not in header]
-        if missing:
-            raise CaptureError(f"{path}: missing column(s) {', '.join(missing)} (expected {', '.join(columns)})")
-        rows = [{k.strip(): (v or "").strip() for k, v in r.items() if k is not None} for r in reader]
+    header, rows = _read_csv(path)
+    missing = [c for c in (*labels, *numeric) if c not in header]
+    if missing:
+        raise CaptureError(f"{path}: missing column(s) {', '.join(missing)} "
+                           f"(expected {', '.join((*labels, *numeric))})")
     if not rows:
         raise CaptureError(f"{path}: no data rows")
-    return rows
-
-
-def _number(path, row_no, row, name):
-    from jaxpitch.capture import CaptureError
-
-    try:
-        x = float(row[name])
-    except ValueError:
-        raise CaptureError(f"{path}: row {row_no}: {name} = {row[name]!r} is not a number") from None
-    if not np.isfinite(x):
-        raise CaptureError(f"{path}: row {row_no}: {name} is not finite")
-    return x
+    cols = {c: _column(path, header, rows, c) for c in numeric}
+    _check_finite(path, cols)
+    for c in labels:
+        k = header.index(c)
+        cols[c] = np.asarray([r[k].strip() if k < len(r) else "" for r in rows])
+    return cols
 
 
 def read_control(path) -> dict:
@@ -83,45 +79,45 @@ def read_control(path) -> dict:
     from jaxpitch.capture import CaptureError
     from jaxpitch.dlt import MIN_CALIBRATION_POINTS
 
-    cams: dict = {}
-    for i, r in enumerate(_rows(path, ("camera", "X", "Y", "Z", "u", "v")), start=2):
-        w = [_number(path, i, r, c) for c in ("X", "Y", "Z")]
-        uv = [_number(path, i, r, c) for c in ("u", "v")]
-        cams.setdefault(r["camera"], ([], []))
-        cams[r["camera"]][0].append(w)
-        cams[r["camera"]][1].append(uv)
-    for cam, (w, _) in cams.items():
-        if len(w) < MIN_CALIBRATION_POINTS:
-            raise CaptureError(f"{path}: camera {cam!r} has {len(w)} control points, the DLT needs at least "
+    c = _table(path, ("X", "Y", "Z", "u", "v"), ("camera",))
+    world, image = np.stack([c["X"], c["Y"], c["Z"]], axis=1), np.stack([c["u"], c["v"]], axis=1)
+    cams = {}
+    for cam in dict.fromkeys(c["camera"].tolist()):  # in the file's order
+        sel = c["camera"] == cam
+        if sel.sum() < MIN_CALIBRATION_POINTS:
+            raise CaptureError(f"{path}: camera {cam!r} has {sel.sum()} control points, the DLT needs at least "
                                f"{MIN_CALIBRATION_POINTS} (non-coplanar)")
+        cams[cam] = (world[sel], image[sel])
     if len(cams) < 2:
         raise CaptureError(f"{path}: {len(cams)} camera(s) calibrated; reconstruction needs at least 2")
-    return {c: (np.asarray(w), np.asarray(uv)) for c, (w, uv) in cams.items()}
+    return cams
 
 
 def read_points(path, cameras) -> tuple:
     """(times [s] (T,), image points (V, T * 5, 2) with NaN where unseen, mask (V, T * 5)) from a digitised CSV."""
     from jaxpitch.capture import JOINT_CENTRES, CaptureError
 
-    seen = {}
-    for i, r in enumerate(_rows(path, ("time", "camera", "point", "u", "v")), start=2):
-        if r["camera"] not in cameras:
-            raise CaptureError(f"{path}: row {i}: camera {r['camera']!r} is not in the control file "
-                               f"(calibrated: {', '.join(cameras)})")
-        if r["point"] not in JOINT_CENTRES:
-            raise CaptureError(f"{path}: row {i}: point {r['point']!r} is not one of {', '.join(JOINT_CENTRES)}")
-        key = (r["camera"], _number(path, i, r, "time"), r["point"])
-        if key in seen:
-            raise CaptureError(f"{path}: row {i}: {key[2]} at t = {key[1]:g} s in camera {key[0]!r} given twice")
-        seen[key] = (_number(path, i, r, "u"), _number(path, i, r, "v"))
-    t = np.unique([k[1] for k in seen])
+    c = _table(path, ("time", "u", "v"), ("camera", "point"))
+    cams, n_p = list(cameras), len(JOINT_CENTRES)
+    for label, allowed, what in (("camera", cams, "is not in the control file (calibrated: "),
+                                 ("point", JOINT_CENTRES, "is not one of (")):
+        bad = np.flatnonzero(~np.isin(c[label], allowed))
+        if bad.size:
+            raise CaptureError(f"{path}: data row {bad[0]} (0-based): {label} {str(c[label][bad[0]])!r} {what}"
+                               f"{', '.join(allowed)})")
+    t, frame = np.unique(c["time"], return_inverse=True)
     if t.size < 2:
         raise CaptureError(f"{path}: expected at least 2 distinct times, got {t.size}")
-    frame = {tt: j for j, tt in enumerate(t.tolist())}
-    cams, n_p = list(cameras), len(JOINT_CENTRES)
+    view = np.asarray([cams.index(v) for v in c["camera"]])
+    sample = frame * n_p + np.asarray([JOINT_CENTRES.index(p) for p in c["point"]])
+    flat = view * (t.size * n_p) + sample
+    uniq, count = np.unique(flat, return_counts=True)
+    if np.any(count > 1):
+        k = np.flatnonzero(flat == uniq[count > 1][0])[1]
+        raise CaptureError(f"{path}: data row {k} (0-based): {c['point'][k]} at t = {c['time'][k]:g} s in camera "
+                           f"{str(c['camera'][k])!r} given twice")
     uv = np.full((len(cams), t.size * n_p, 2), np.nan)
-    for (cam, tt, point), val in seen.items():
-        uv[cams.index(cam), frame[tt] * n_p + JOINT_CENTRES.index(point)] = val
+    uv[view, sample] = np.stack([c["u"], c["v"]], axis=1)
     mask = np.isfinite(uv[..., 0])
     views = mask.sum(axis=0)
     if np.any(views < 2):
