@@ -21,7 +21,8 @@ def cli(module, *args, env=None):
                           cwd=ROOT, timeout=300, env=env)
 
 
-@pytest.mark.parametrize("args, needle", [
+#: Bad arguments of the main job and the words its one error line must contain.
+SWEEP_BAD_ARGUMENTS = [
     (["--ball", "../../escaped:0.2:0.05"], "the name becomes a file name"),
     (["--ball", "a/b:0.2:0.05"], "the name becomes a file name"),
     (["--ball", "heavy:-1:0.1"], "mass"),
@@ -40,7 +41,10 @@ def cli(module, *args, env=None):
     (["--max-outer", "x"], "--max-outer"),
     (["--batch", "0"], "--batch"),
     (["--unknown-flag"], "unrecognized arguments"),
-])
+]
+
+
+@pytest.mark.parametrize("args, needle", SWEEP_BAD_ARGUMENTS)
 def test_sweep_bad_arguments(tmp_path, capsys, monkeypatch, args, needle):
     """In-process through sweep_balls.main (the CLI's code path; two cases also as real processes below)."""
     from jaxpitch.jobs import sweep_balls
@@ -56,10 +60,7 @@ def test_sweep_bad_arguments(tmp_path, capsys, monkeypatch, args, needle):
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, err
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--ball", "../../escaped:0.2:0.05"], "the name becomes a file name"),
-    (["--unknown-flag"], "unrecognized arguments"),
-])
+@pytest.mark.parametrize("args, needle", [SWEEP_BAD_ARGUMENTS[0], SWEEP_BAD_ARGUMENTS[-1]])  # a check, argparse
 def test_sweep_bad_arguments_real_process(tmp_path, args, needle):
     p = cli("experiments.sweep_balls", *args, "--out", tmp_path / "out", "--no-compile-cache")
     lines = p.stderr.strip().splitlines()
