@@ -74,3 +74,9 @@ def test_bad_arguments_one_line_error(tmp_path, capsys, argv, message):
         assert rc == 0 and "skipped, capture file not found" in (tmp_path / "robustness.md").read_text()
         return
     assert rc == 2 and message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_the_default_capture_is_the_shared_obp_file(obp_dir):
+    """The default --capture points at ../shared beside the checkout (it pointed inside it once the job
+    moved to jaxpitch/jobs/, and every capture run was then skipped as 'file not found')."""
+    assert os.path.samefile(robustness.CAPTURE_FILE, obp_dir / "landmarks_1031.csv")

@@ -35,8 +35,9 @@ from jaxpitch.jobs.cli import ArgumentParser, run_guarded  # noqa: E402
 from jaxpitch import presets  # noqa: E402
 
 #: Where the captured pitches are read from (never copied into the repository).
-CAPTURE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), os.pardir,
-                            "shared", "data", "obp", "landmarks_1031.csv")
+#: This file is jaxpitch/jobs/robustness.py: three folders up is the checkout, and shared/ sits beside it.
+CAPTURE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                            os.pardir, "shared", "data", "obp", "landmarks_1031.csv")
 
 #: The main job's settings (jaxpitch/jobs/sweep_balls.py FULL) and the variations.
 _FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
