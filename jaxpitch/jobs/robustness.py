@@ -32,6 +32,7 @@ jax.config.update("jax_enable_x64", True)  # entry point: float64 for the dynami
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import ArgumentParser, run_guarded  # noqa: E402
+from jaxpitch.jobs.sweep_balls import FULL, config_of  # noqa: E402
 from jaxpitch import presets  # noqa: E402
 
 #: Where the captured pitches are read from (never copied into the repository).
@@ -39,18 +40,17 @@ from jaxpitch import presets  # noqa: E402
 CAPTURE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                             os.pardir, "shared", "data", "obp", "landmarks_1031.csv")
 
-#: The main job's settings (jaxpitch/jobs/sweep_balls.py FULL) and the variations.
-_FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
+#: The main job's settings (sweep_balls.FULL) and the variations.
 #: name -> (initial motion: "default" or an OBP pitch id, settings dict or None = no optimisation).
 GRID = {
     "default_initial": ("default", None),
-    "default": ("default", _FULL),
-    "short_budget": ("default", dict(_FULL, max_iter=300, max_outer=3)),
-    "basis_30": ("default", dict(_FULL, n_basis=30)),
+    "default": ("default", FULL),
+    "short_budget": ("default", dict(FULL, max_iter=300, max_outer=3)),
+    "basis_30": ("default", dict(FULL, n_basis=30)),
     "capture_1031_2_initial": ("1031_2", None),
-    "capture_1031_2": ("1031_2", _FULL),
+    "capture_1031_2": ("1031_2", FULL),
     "capture_1031_3_initial": ("1031_3", None),
-    "capture_1031_3": ("1031_3", _FULL),
+    "capture_1031_3": ("1031_3", FULL),
 }
 def parse_args(argv=None):
     p = ArgumentParser(prog="python -m experiments.robustness", description=__doc__,
@@ -119,11 +119,9 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from jaxpitch import bfgs
     from jaxpitch.balls import BALLS
     from jaxpitch.files import atomic_write_text
-    from jaxpitch.objective import ObjectiveSettings
-    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, status_name
+    from jaxpitch.optimize import status_name
     from jaxpitch.sweep import run_sweep
 
     runs = _names(args.runs, list(GRID), "runs") if args.runs is not None else list(GRID)
@@ -154,9 +152,7 @@ def _run(args) -> int:
             for key in ("max_iter", "max_outer", "n_basis"):
                 if getattr(args, key) is not None:
                     s[key] = getattr(args, key)
-            config = OptimizeConfig(objective=ObjectiveSettings(n_basis=s["n_basis"]),
-                                    inner=bfgs.BFGSSettings(max_iter=s["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
-                                    max_outer=s["max_outer"])
+            config = config_of(s)
             settings_txt = f"{s['n_basis']} B-splines, <= {s['max_iter']} BFGS iterations, <= {s['max_outer']} outer"
             print(f"  [{k}/{len(runs)}] {run}: {desc}, {settings_txt} ...", flush=True)
             res = run_sweep(arm, motion, balls, config, out_dir=os.path.join(out, "runs", run), resume=True,

@@ -167,6 +167,19 @@ def initial_motion(args, arm):
     return motion, fit.arm, f"{args.initial_motion}" + (f" pitch {args.pitch}" if args.pitch else "")
 
 
+def config_of(mode: dict):
+    """The optimiser's settings for a job's ``mode`` (``n_basis``, ``max_iter``, ``max_outer``, as FULL).
+
+    Converged = relative gradient below optimize.REL_GRAD_TOL (no other inner stopping test).
+    """
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig
+
+    return OptimizeConfig(objective=ObjectiveSettings(n_basis=mode["n_basis"]),
+                          inner=bfgs.BFGSSettings(max_iter=mode["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
+                          max_outer=mode["max_outer"])
+
+
 def main(argv=None) -> int:
     return run_guarded("sweep_balls", _run, parse_args(argv))
 
@@ -174,8 +187,7 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     from jaxpitch import report
     from jaxpitch.model import default_arm
-    from jaxpitch.objective import ObjectiveSettings
-    from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig
+    from jaxpitch.optimize import REL_GRAD_TOL
     from jaxpitch.sweep import run_sweep
 
     t_start = time.perf_counter()
@@ -195,11 +207,7 @@ def _run(args) -> int:
             if v < 1:
                 raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
             mode[k] = v
-    config = OptimizeConfig(
-        objective=ObjectiveSettings(n_basis=mode["n_basis"]),
-        inner=bfgs.BFGSSettings(max_iter=mode["max_iter"], gtol=0.0, gtol_value=REL_GRAD_TOL),
-        max_outer=mode["max_outer"],
-    )
+    config = config_of(mode)
     allow_unconverged = args.allow_unconverged or args.quick
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
