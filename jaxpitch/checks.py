@@ -22,7 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Float64Error", "FieldSpec", "check_fields", "has_values", "is_concrete", "require_float64", "validated_pytree"]
+__all__ = ["Float64Error", "FieldSpec", "as_float_array", "check_fields", "has_values", "is_concrete", "require_float64",
+           "validated_pytree"]
 
 
 class Float64Error(RuntimeError):
@@ -72,8 +73,11 @@ class FieldSpec:
     what: str = "value"
 
 
-def _as_array(owner: str, name: str, value):
-    """Python numbers, lists and integer arrays become float64 numpy arrays; others are kept."""
+def as_float_array(owner: str, name: str, value):
+    """``value`` as an array of floats: Python numbers, lists and integer arrays become float64 numpy arrays.
+
+    Float arrays and tracers are kept; anything else is a TypeError naming ``owner.name``.
+    """
     if isinstance(value, (bool, np.bool_)) or value is None or isinstance(value, str):
         raise TypeError(f"{owner}.{name}: expected a number or an array, got {value!r}")
     if isinstance(value, (numbers.Real, list, tuple)):
@@ -102,7 +106,7 @@ def check_fields(obj, specs: dict) -> tuple:
     owner = type(obj).__name__
     batch = None
     for name, spec in specs.items():
-        value = _as_array(owner, name, getattr(obj, name))
+        value = as_float_array(owner, name, getattr(obj, name))
         object.__setattr__(obj, name, value)
         shape = tuple(np.shape(value))
         k = len(spec.shape)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
-from jaxpitch.checks import FieldSpec, check_fields, has_values, require_float64, validated_pytree
+from jaxpitch.checks import FieldSpec, as_float_array, check_fields, has_values, require_float64, validated_pytree
 from jaxpitch.model import N_JOINTS  # the joint layout is the model's
 
 
@@ -39,7 +39,7 @@ class Motion:
     def __post_init__(self):
         """Check the fields; see the class docstring."""
         check_fields(self, {"t": FieldSpec("s", (), "any", "time")})  # coerces; shape below
-        object.__setattr__(self, "q", _coerce_q(self.q))
+        object.__setattr__(self, "q", as_float_array("Motion", "q", self.q))
         t_shape, q_shape = np.shape(self.t), np.shape(self.q)
         if len(t_shape) != 1 or t_shape[0] < 5:
             raise ValueError(f"Motion.t: expected a 1-D time grid [s] of at least 5 samples, got shape {t_shape}")
@@ -72,20 +72,6 @@ class Motion:
 
 
 validated_pytree(("t", "q"), ())(Motion)
-
-
-def _coerce_q(q):
-    """q as a float array (lists and integer arrays become float64)."""
-    if isinstance(q, (list, tuple)) or (isinstance(q, np.ndarray) and not np.issubdtype(q.dtype, np.floating)):
-        try:
-            return np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise TypeError(f"Motion.q: expected an array of numbers [m, rad], got {type(q).__name__}") from None
-    if isinstance(q, jax.Array) and not jnp.issubdtype(q.dtype, jnp.floating):
-        return q.astype(float)
-    if not hasattr(q, "shape"):
-        raise TypeError(f"Motion.q: expected an array [m, rad] of shape (N, {N_JOINTS}), got {q!r}")
-    return q
 
 
 def derivatives(q, dt, axis: int = 0):
