@@ -17,7 +17,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "jaxpitch"
 #: The CLI's persistent compilation cache for the tests (tests/test_sweep.py's).
-CACHE = ROOT / ".pytest_cache" / "jaxpitch-xla"
+CACHE = os.environ["JAXPITCH_CACHE_DIR"]  # the suite's compile cache (tests/conftest.py)
 #: One xdist worker runs this module, so its compiled sweep step is built once.
 pytestmark = pytest.mark.xdist_group("logging")
 
