@@ -9,7 +9,13 @@ form with 6-D spatial vectors and spatial inertias. Each is the other's test
 oracle. The objective's hot path, :func:`arm_newton_euler`, is the same
 Newton-Euler recursion over the 7 arm joints only, on a trunk motion computed
 once (:func:`trunk_motion`), written for XLA's CPU backend (see its docstring
-and benchmarks/README.md); both full algorithms are its test oracles.
+and benchmarks/README.md); both full algorithms are its test oracles. Its
+reverse mode is hand-written (:func:`_arm_adjoint`, a ``jax.custom_vjp``: the
+analytical derivatives of RNEA of Carpentier & Mansard 2018 contracted with the
+cotangents, one more vectorised pass instead of JAX's transposes of the frame
+scan); tests/test_adjoint.py checks it against JAX's reverse mode and finite
+differences. ``gradient="autodiff"`` (or :data:`ARM_PASS_GRADIENT`) selects JAX's
+own reverse mode, which also has a forward mode (``jax.jvp``).
 
 Trace form, derivation (paper eqs. 1-3 regrouped, nothing dropped). With the
 world generator of joint k, G_k = T_{k-1} Xi_k T_{k-1}^{-1} (Xi_k the 4x4
@@ -31,6 +37,7 @@ against a literal evaluation of eqs. (1)-(3) with autodiff derivatives of T_n.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -284,6 +291,23 @@ def _rot_apply_t(cols, x):
     return (_dot(cols[0], x), _dot(cols[1], x), _dot(cols[2], x))
 
 
+def _inertia_apply(mass, com, cols, inertia_local, w, v):
+    """World-origin spatial inertia times a motion (w, v): (I_c w + m c x u, m u) with u = v - c x w.
+
+    Args as :func:`_body_forces` (com: the centres [m] in the world, 3-tuple of (B, T)).
+    Returns the force (n [N m], f [N]), 3-tuples of (B, T) (Featherstone 2008 eq. 2.63 moved to the origin).
+    """
+
+    def inertia(x):
+        local = _rot_apply_t(cols, x)
+        local = tuple(inertia_local[i][0] * local[0] + inertia_local[i][1] * local[1] + inertia_local[i][2] * local[2]
+                      for i in range(3))
+        return _rot_apply(cols, local)
+
+    u = _sub(v, _cross(com, w))
+    return _add(inertia(w), _scale(mass, _cross(com, u))), _scale(mass, u)
+
+
 def _body_forces(mass, com_local, inertia_local, cols, pos, w, v, aw, av):
     """World spatial forces f = I a + v x* I v of a set of bodies at the world origin, and their centres.
 
@@ -293,51 +317,85 @@ def _body_forces(mass, com_local, inertia_local, cols, pos, w, v, aw, av):
       the body's frame; cols: the frames' rotations by columns (3 3-tuples of
       (B, T)); pos [m], (w [rad/s], v [m/s]), (aw [rad/s^2], av [m/s^2]): the
       frames' origins, spatial velocities and accelerations (3-tuples of (B, T)).
-    Returns: (moment n [N m], force f [N], centre c [m]), 3-tuples of (B, T).
+    Returns: (moment n [N m], force f [N], centre c [m], momentum h = I v (moment [N m s], force [N s])),
+    3-tuples of (B, T).
     With u = v - c x w (the velocity of the point at the centre c), I_o (w, v)
     = (I_c w + m c x u, m u) (Featherstone 2008 eq. 2.63 moved to the origin),
     I_c = R I_local R^T; v x* (n, f) = (w x n + v x f, w x f) (eq. 2.32).
     """
     com = _add(pos, _rot_apply(cols, com_local))
-
-    def inertia(x):
-        local = _rot_apply_t(cols, x)
-        local = tuple(inertia_local[i][0] * local[0] + inertia_local[i][1] * local[1] + inertia_local[i][2] * local[2]
-                      for i in range(3))
-        return _rot_apply(cols, local)
-
-    u_a, u_v = _sub(av, _cross(com, aw)), _sub(v, _cross(com, w))
-    n_a, f_a = _add(inertia(aw), _scale(mass, _cross(com, u_a))), _scale(mass, u_a)
-    n_v, f_v = _add(inertia(w), _scale(mass, _cross(com, u_v))), _scale(mass, u_v)
-    return _add(n_a, _cross(w, n_v), _cross(v, f_v)), _add(f_a, _cross(w, f_v)), com
+    n_a, f_a = _inertia_apply(mass, com, cols, inertia_local, aw, av)
+    n_v, f_v = _inertia_apply(mass, com, cols, inertia_local, w, v)
+    return _add(n_a, _cross(w, n_v), _cross(v, f_v)), _add(f_a, _cross(w, f_v)), com, (n_v, f_v)
 
 
-#: Arm joints (theta5..11, rows) that carry each segment (humerus, forearm, hand):
-#: joint i carries the bodies on frames >= i.
-_ARM_CARRIES = tuple(tuple(float(i <= n) for n in BODY_FRAMES) for i in range(N_TRUNK, N_JOINTS))
 #: Cumulative sum over the 7 arm joints as a matrix (one small product instead of a scan).
 _CUMSUM_ARM = tuple(tuple(float(j <= i) for j in range(N_ARM)) for i in range(N_ARM))
+#: Rows of the 7 arm frames (5..11) that carry the bodies (humerus, forearm, hand; the ball on the hand's).
+_BODY_ROWS = tuple(n - N_TRUNK for n in BODY_FRAMES)
+#: How :func:`arm_newton_euler` is differentiated by default in reverse mode: "adjoint" (the
+#: hand-written reverse sweep, :func:`_arm_adjoint`) or "autodiff" (JAX's transposes of the forward).
+ARM_PASS_GRADIENT = "adjoint"
+_GRADIENTS = ("adjoint", "autodiff")
 
 
-def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, ball=None) -> ArmForces:
-    """Newton-Euler over the 7 arm joints on a given trunk motion, with the ball's path, time last.
+def _matrix_rows(mat, xs):
+    """mat @ x for each (R, T) array of the list xs, as one product (components side by side).
 
-    The objective's hot path. One ``lax.scan`` over joints 5..11 walks the
-    frames (rotation by columns, updated elementwise: a rotation about local z
-    with the precomputed cosine and sine, then the fixed D-H twist about x);
-    everything else is vectorised over the joints: the velocities and
-    accelerations are cumulative sums on the serial chain (Featherstone 2008
-    Table 5.1, world coordinates as in :func:`newton_euler_time_last`), then
-    the segment and ball forces, their sums beyond each joint and the
-    projections on the joint twists, for all 12 joints. Checked against
-    :func:`newton_euler_time_last` and the trace form in tests.
-
-    Args:
-      arm: the model; trunk: :func:`trunk_motion` of the same samples.
-      qa_t [rad], qda_t [rad/s], qdda_t [rad/s^2]: theta5..11 (7, T).
-      ball: the held ball or None.
-    Returns: :class:`ArmForces`.
+    The sums over the chain are products with small 0/1 matrices: one library call for all the
+    components of a step (summing rows explicitly instead was measured slower: XLA's fusions
+    then recompute their producers for every row).
     """
+    if len(xs) == 1:
+        return [mat @ xs[0]]
+    n_t = xs[0].shape[-1]
+    out = mat @ jnp.concatenate(xs, axis=-1)
+    return [out[:, k * n_t:(k + 1) * n_t] for k in range(len(xs))]
+
+
+def _prefix(xs):
+    """Cumulative sums over the 7 arm joints (rows) of each (7, T) array of xs: row i = sum_{j <= i} x_j."""
+    return _matrix_rows(jnp.asarray(_CUMSUM_ARM, dtype=xs[0].dtype), list(xs))
+
+
+def _beyond(xs, body_rows):
+    """Sums over the bodies beyond each arm joint: (B, T) -> (7, T) for each array of xs,
+    row i = sum of x_b over the bodies with body_rows[b] >= i (the joints that carry them)."""
+    carries = jnp.asarray([[float(i <= r) for r in body_rows] for i in range(N_ARM)], dtype=xs[0].dtype)
+    return _matrix_rows(carries, list(xs))
+
+
+class _ArmResiduals(NamedTuple):
+    """What the adjoint of the arm pass reads from its forward pass, time last (3-tuples of arrays).
+
+    sw, sv: joint twists (7, T); w, v, aw, av: spatial velocities and accelerations of frames 5..11
+    (7, T); n_sum, f_sum: segment forces beyond each arm joint (7, T); tw, tv: trunk twists (5, T);
+    per body (humerus, forearm, hand[, ball]): mass (B, 1), inertia_local (3x3 of (B, 1)), cols
+    (3 3-tuples of (B, T)), com (B, T), force (n, f) (B, T) and momentum h = I v (B, T);
+    ball_velocity: the ball centre's velocity (3-tuple of (T,)) or None without a ball.
+    """
+
+    sw: tuple
+    sv: tuple
+    w: tuple
+    v: tuple
+    aw: tuple
+    av: tuple
+    n_sum: tuple
+    f_sum: tuple
+    tw: tuple
+    tv: tuple
+    mass: jax.Array
+    inertia_local: tuple
+    cols: tuple
+    com: tuple
+    force: tuple
+    momentum: tuple
+    ball_velocity: tuple | None
+
+
+def _arm_pass(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, ball=None):
+    """The forward pass of :func:`arm_newton_euler`: (:class:`ArmForces`, :class:`_ArmResiduals`)."""
     dtype = qa_t.dtype
     dh = arm.dh.astype(dtype)
     phi = qa_t + dh[:, 3:4]
@@ -357,18 +415,18 @@ def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, bal
     frame = [tuple(_rows(after[:, k].swapaxes(0, 1))) for k in range(4)]  # 3-tuples of (7, T)
     sw = _rows(before[:, 2].swapaxes(0, 1))  # joint twists: axis and moment at the world origin
     sv = _cross(_rows(before[:, 3].swapaxes(0, 1)), sw)
-    cum = jnp.asarray(_CUMSUM_ARM, dtype=dtype)
 
-    def chain_sum(start_vec, increments):  # start + cumulative sums over the joints
-        return tuple(s0 + cum @ inc for s0, inc in zip(_rows(start_vec), increments))
+    def chain_sum(starts, increments):  # start + cumulative sums over the joints, for 6 components at once
+        sums = _prefix([c for inc in increments for c in inc])
+        return [tuple(s0 + c for s0, c in zip(_rows(st), sums[3 * k:3 * k + 3])) for k, st in enumerate(starts)]
 
     dw, dv = _scale(qda_t, sw), _scale(qda_t, sv)
-    w, v = chain_sum(trunk.w, dw), chain_sum(trunk.v, dv)
-    aw = chain_sum(trunk.aw, _add(_scale(qdda_t, sw), _cross(w, dw)))
-    av = chain_sum(trunk.av, _add(_scale(qdda_t, sv), _cross(w, dv), _cross(v, dw)))
+    w, v = chain_sum((trunk.w, trunk.v), (dw, dv))
+    aw, av = chain_sum((trunk.aw, trunk.av), (_add(_scale(qdda_t, sw), _cross(w, dw)),
+                                              _add(_scale(qdda_t, sv), _cross(w, dv), _cross(v, dw))))
 
     # Bodies: humerus, forearm, hand on frames 7, 9, 11 (rows 2, 4, 6), and the ball on 11.
-    rows = [n - 5 for n in BODY_FRAMES]
+    rows = list(_BODY_ROWS)
     masses, coms, inertias = arm.masses, arm.coms, arm.inertias
     if ball is not None:
         a_b = ball_pose(arm, ball.radius)
@@ -379,13 +437,14 @@ def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, bal
     masses, coms, inertias = (x.astype(dtype) for x in (masses, coms, inertias))
     idx = jnp.asarray(rows)
     pick = lambda vec: tuple(c[idx] for c in vec)  # noqa: E731
-    n_f, f_f, com = _body_forces(
-        masses[:, None], tuple(coms[:, i, None] for i in range(3)),
-        tuple(tuple(inertias[:, i, j, None] for j in range(3)) for i in range(3)),
-        [pick(c) for c in frame[:3]], pick(frame[3]), pick(w), pick(v), pick(aw), pick(av))
-    carries = jnp.asarray(_ARM_CARRIES, dtype=dtype)  # (7, 3)
-    n_sum = tuple(carries @ c[:3] for c in n_f)
-    f_sum = tuple(carries @ c[:3] for c in f_f)
+    mass_b = masses[:, None]
+    inertia_b = tuple(tuple(inertias[:, i, j, None] for j in range(3)) for i in range(3))
+    cols_b = [pick(c) for c in frame[:3]]
+    n_f, f_f, com, h = _body_forces(
+        mass_b, tuple(coms[:, i, None] for i in range(3)), inertia_b, cols_b, pick(frame[3]), pick(w), pick(v),
+        pick(aw), pick(av))
+    sums = _beyond([c[:3] for c in n_f + f_f], _BODY_ROWS)
+    n_sum, f_sum = tuple(sums[:3]), tuple(sums[3:])
     tw, tv = _rows(trunk.twist_w.swapaxes(0, 1)), _rows(trunk.twist_v.swapaxes(0, 1))  # (5, T) each
 
     def project(n, f, n_trunk, f_trunk):  # generalised forces of joints 0..4 and 5..11 (12, T)
@@ -393,15 +452,218 @@ def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, bal
 
     first = lambda vec: tuple(c[0] for c in vec)  # noqa: E731  (joint 5 carries every segment)
     tau_free = project(n_sum, f_sum, first(n_sum), first(f_sum))
+    res = dict(sw=sw, sv=sv, w=w, v=v, aw=aw, av=av, n_sum=n_sum, f_sum=f_sum, tw=tw, tv=tv, mass=mass_b,
+               inertia_local=inertia_b, cols=tuple(cols_b), com=com, force=(n_f, f_f), momentum=h)
     if ball is None:
         zero = jnp.zeros((3, qa_t.shape[1]), dtype)
-        return ArmForces(tau_free, jnp.zeros_like(tau_free), zero, zero)
+        return ArmForces(tau_free, jnp.zeros_like(tau_free), zero, zero), _ArmResiduals(**res, ball_velocity=None)
     ball_row = lambda vec: tuple(c[3] for c in vec)  # noqa: E731
     nb, fb, cb = ball_row(n_f), ball_row(f_f), ball_row(com)
     tau_ball = project(nb, fb, nb, fb)
     hand = lambda vec: tuple(c[6] for c in vec)  # noqa: E731
     ball_velocity = _add(hand(v), _cross(hand(w), cb))  # point velocity v + w x c (world-origin twist)
-    return ArmForces(tau_free, tau_ball, jnp.stack(cb), jnp.stack(ball_velocity))
+    return (ArmForces(tau_free, tau_ball, jnp.stack(cb), jnp.stack(ball_velocity)),
+            _ArmResiduals(**res, ball_velocity=ball_velocity))
+
+
+def _motion_cross(a, b):
+    """Spatial motion cross product a x b of motions given as (w, v) pairs of 3-tuples (Featherstone eq. 2.31)."""
+    return _cross(a[0], b[0]), _add(_cross(a[0], b[1]), _cross(a[1], b[0]))
+
+
+def _force_cross(m, f):
+    """Spatial force cross product m x* f: (w x n + v x f, w x f) for m = (w, v), f = (n, f) (eq. 2.32)."""
+    return _add(_cross(m[0], f[0]), _cross(m[1], f[1])), _cross(m[0], f[1])
+
+
+def _pair(m, f):
+    """The scalar product of a motion (w, v) and a force (n, f): w . n + v . f."""
+    return _dot(m[0], f[0]) + _dot(m[1], f[1])
+
+
+def _arm_adjoint(res: _ArmResiduals, ct: ArmForces, has_ball: bool):
+    """Reverse sweep of the arm pass: the cotangents (q_bar, qd_bar, qdd_bar) (7, T) of theta5..11.
+
+    Args: res: :func:`_arm_pass`'s residuals; ct: the outputs' cotangents (an :class:`ArmForces`
+    whose fields may be None for zero cotangents); has_ball: whether the ball was held.
+
+    The analytical derivatives of recursive Newton-Euler in world (ground) coordinates
+    (Carpentier & Mansard 2018, "Analytical derivatives of rigid body dynamics algorithms",
+    RSS; Featherstone 2008 sec. 5.3), contracted with the cotangents so that nothing of size
+    joints x joints is formed. With S_i the twist of arm joint i, (v_i, a_i) the spatial velocity
+    and acceleration of body i (gravity in a), body b on frame k_b with world-origin inertia I_b,
+    force f_b = I_b a_b + v_b x* I_b v_b and h_b = I_b v_b, the loss is
+    L = sum_b Lambda_b . f_b + ball terms, with Lambda_k = sum_trunk taub_j S_j + sum_{j<=k} taub_j S_j
+    (one Lambda per cotangent set: segments, ball). Moving joint i transports everything beyond
+    it rigidly by S_i (under which each S_k . F_k beyond i is invariant), and changes the
+    velocities and accelerations beyond it by dv = -u_i, da = -S_i x a_i - u_i x (v_b - v_i),
+    u_i = S_i x v_i (so dv_k/dq_i = S_i x (v_k - v_i), da_k/dq_i = S_i x (a_k - a_i) - u_i x (v_k - v_i)).
+    With suffix sums over the bodies beyond joint i, G_i = sum I_b Lambda_b and
+    M_i = sum (v_b x* I_b Lambda_b - Lambda_b x* h_b - I_b (v_b x Lambda_b)), and F_i the forces beyond i:
+
+      qdd_bar_i = S_i . G_i
+      qd_bar_i  = S_i . (M_i + f_v) - 2 u_i . G_i
+      q_bar_i   = -(S_i x Lambda_i) . F_i - (S_i x a_i - u_i x v_i) . G_i - u_i . (M_i + f_v)
+                  + S_i . f_p + w_i . (vb x vbar)
+
+    where the held ball's position cotangent pbar and velocity cotangent vbar at its centre c
+    enter as the forces f_p = (c x pbar, pbar), f_v = (c x vbar, vbar) and vb = v + w x c is the
+    ball's velocity (``.`` pairs a motion with a force). Vectorised over the joints and time like
+    the forward pass: prefix and suffix sums are small products with triangular matrices.
+    """
+    dtype = res.sw[0].dtype
+    n_t = res.sw[0].shape[-1]
+    s = (res.sw, res.sv)
+    vel = (res.w, res.v)
+    acc = (res.aw, res.av)
+
+    # Lambda_i = sum over the trunk joints and the arm joints j <= i of taub_j S_j, per cotangent set:
+    # one product with the (7, 12) matrix [ones | lower triangle] for every component of every set.
+    lam_mat = jnp.asarray([[1.0] * N_TRUNK + list(r) for r in _CUMSUM_ARM], dtype=dtype)
+
+    def lam(tau_bars):
+        xs = [tb * jnp.concatenate([t, a]) for tb in tau_bars for t, a in zip(res.tw + res.tv, res.sw + res.sv)]
+        sums = _matrix_rows(lam_mat, xs)
+        return [(tuple(sums[6 * k:6 * k + 3]), tuple(sums[6 * k + 3:6 * k + 6])) for k in range(len(tau_bars))]
+
+    tau_free_bar = ct.tau_free
+    if tau_free_bar is None:
+        tau_free_bar = jnp.zeros((N_JOINTS, n_t), dtype)
+    use_ball = has_ball and (ct.tau_ball is not None)
+    lams = lam([tau_free_bar, ct.tau_ball] if use_ball else [tau_free_bar])
+    lam_free = lams[0]
+    rows = list(_BODY_ROWS)
+    lam_rows = lambda m, r: tuple(tuple(c[jnp.asarray(r)] for c in part) for part in m)  # noqa: E731
+    lam_b = lam_rows(lam_free, rows)
+    if use_ball:
+        lam_ball = lams[1]
+        lam_b = tuple(tuple(jnp.concatenate([a, b]) for a, b in zip(pa, pb))
+                      for pa, pb in zip(lam_b, lam_rows(lam_ball, [6])))
+    n_bodies = len(rows) + (1 if use_ball else 0)
+    mass, inertia_local = res.mass[:n_bodies], tuple(tuple(x[:n_bodies] for x in r) for r in res.inertia_local)
+    cols = tuple(tuple(x[:n_bodies] for x in c) for c in res.cols)
+    com = tuple(x[:n_bodies] for x in res.com)
+    mom = tuple(tuple(x[:n_bodies] for x in part) for part in res.momentum)
+    body_rows = jnp.asarray(rows + ([6] if use_ball else []))
+    vel_b = tuple(tuple(c[body_rows] for c in part) for part in vel)
+
+    def inertia(m):
+        return _inertia_apply(mass, com, cols, inertia_local, m[0], m[1])
+
+    g_b = inertia(lam_b)
+    r_b = inertia(_motion_cross(vel_b, lam_b))
+    p_b, q_b = _force_cross(vel_b, g_b), _force_cross(lam_b, mom)
+    m_b = tuple(_sub(_sub(p, q), r) for p, q, r in zip(p_b, q_b, r_b))
+    beyond_rows = _BODY_ROWS + ((6,) if use_ball else ())
+    sums = _beyond([c for f in (g_b, m_b) for part in f for c in part], beyond_rows)  # G_i, M_i at once
+    g_sum, m_sum = (tuple(sums[0:3]), tuple(sums[3:6])), (tuple(sums[6:9]), tuple(sums[9:12]))
+
+    u = _motion_cross(s, vel)
+    sxl = _motion_cross(s, lam_free)
+    q_bar = -_pair(sxl, (res.n_sum, res.f_sum))
+    if use_ball:  # the ball's force is beyond every arm joint
+        f_ball = tuple(tuple(c[3] for c in part) for part in res.force)
+        q_bar = q_bar - _pair(_motion_cross(s, lam_ball), f_ball)
+    q_bar = q_bar - _pair(_motion_cross(s, acc), g_sum) + _pair(_motion_cross(u, vel), g_sum)
+    m_tot = m_sum
+    if has_ball and (ct.ball_velocity is not None or ct.ball_position is not None):
+        c_ball = tuple(x[3] for x in res.com)
+        if ct.ball_velocity is not None:
+            vbar = _rows(ct.ball_velocity)
+            f_v = (_cross(c_ball, vbar), vbar)
+            m_tot = tuple(_add(a, b) for a, b in zip(m_sum, f_v))
+            q_bar = q_bar + _dot(res.sw, _cross(res.ball_velocity, vbar))
+        if ct.ball_position is not None:
+            pbar = _rows(ct.ball_position)
+            q_bar = q_bar + _pair(s, (_cross(c_ball, pbar), pbar))
+    q_bar = q_bar - _pair(u, m_tot)
+    qd_bar = _pair(s, m_tot) - 2.0 * _pair(u, g_sum)
+    qdd_bar = _pair(s, g_sum)
+    return q_bar, qd_bar, qdd_bar
+
+
+def _instantiate(x):
+    """A cotangent with symbolic zeros replaced by zero arrays."""
+    from jax.custom_derivatives import SymbolicZero
+
+    return jax.tree.map(lambda z: jnp.zeros(z.shape, z.dtype) if isinstance(z, SymbolicZero) else z, x,
+                        is_leaf=lambda z: isinstance(z, SymbolicZero))
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _arm_pass_adjoint(ctx_tree, qa_t, qda_t, qdda_t, *ctx_leaves):
+    """:func:`_arm_pass`'s outputs with the hand-written reverse sweep as their VJP (``ctx``: arm, trunk, ball)."""
+    arm, trunk, ball = jax.tree.unflatten(ctx_tree, ctx_leaves)
+    return _arm_pass(arm, trunk, qa_t, qda_t, qdda_t, ball)[0]
+
+
+def _arm_pass_fwd(ctx_tree, qa_t, qda_t, qdda_t, *ctx_leaves):
+    values = [x.value for x in (qa_t, qda_t, qdda_t) + ctx_leaves]
+    arm, trunk, ball = jax.tree.unflatten(ctx_tree, values[3:])
+    if any(x.perturbed for x in ctx_leaves):
+        # The model, the trunk motion or the ball is differentiated too (e.g. a sensitivity to a ball's
+        # mass): JAX's own reverse mode of the same forward pass, which covers every input.
+        def f(*xs):
+            a, t, b = jax.tree.unflatten(ctx_tree, xs[3:])
+            return _arm_pass(a, t, xs[0], xs[1], xs[2], b)[0]
+
+        out, vjp = jax.vjp(f, *values)
+        return out, (None, vjp)
+    out, res = _arm_pass(arm, trunk, *values[:3], ball)
+    return out, (res, None)
+
+
+def _arm_pass_bwd(ctx_tree, saved, ct):
+    res, vjp = saved
+    if vjp is not None:
+        return tuple(vjp(_instantiate(ct)))
+    from jax.custom_derivatives import SymbolicZero
+
+    ct = ArmForces(*(None if isinstance(x, SymbolicZero) else x for x in ct))
+    has_ball = res.ball_velocity is not None
+    q_bar, qd_bar, qdd_bar = _arm_adjoint(res, ct, has_ball)
+    return (q_bar, qd_bar, qdd_bar) + (None,) * ctx_tree.num_leaves
+
+
+_arm_pass_adjoint.defvjp(_arm_pass_fwd, _arm_pass_bwd, symbolic_zeros=True)
+
+
+def arm_newton_euler(arm: ArmModel, trunk: TrunkMotion, qa_t, qda_t, qdda_t, ball=None, *,
+                     gradient: str | None = None) -> ArmForces:
+    """Newton-Euler over the 7 arm joints on a given trunk motion, with the ball's path, time last.
+
+    The objective's hot path. One ``lax.scan`` over joints 5..11 walks the
+    frames (rotation by columns, updated elementwise: a rotation about local z
+    with the precomputed cosine and sine, then the fixed D-H twist about x);
+    everything else is vectorised over the joints: the velocities and
+    accelerations are cumulative sums on the serial chain (Featherstone 2008
+    Table 5.1, world coordinates as in :func:`newton_euler_time_last`), then
+    the segment and ball forces, their sums beyond each joint and the
+    projections on the joint twists, for all 12 joints. Checked against
+    :func:`newton_euler_time_last` and the trace form in tests.
+
+    Reverse mode (``gradient``, default :data:`ARM_PASS_GRADIENT`): "adjoint" differentiates
+    theta5..11 with the hand-written reverse sweep :func:`_arm_adjoint` (analytical RNEA
+    derivatives, Carpentier & Mansard 2018) as a ``jax.custom_vjp``; when the model, the trunk
+    motion or the ball is differentiated as well, it falls back to JAX's own reverse mode for
+    all inputs. A ``custom_vjp`` has no forward mode: ``jax.jvp``/``jacfwd`` of this function
+    need ``gradient="autodiff"`` (JAX's transposes of the same forward pass; forward-over-reverse,
+    e.g. ``jax.hessian``, works either way).
+
+    Args:
+      arm: the model; trunk: :func:`trunk_motion` of the same samples.
+      qa_t [rad], qda_t [rad/s], qdda_t [rad/s^2]: theta5..11 (7, T).
+      ball: the held ball or None.
+      gradient: "adjoint", "autodiff" or None (:data:`ARM_PASS_GRADIENT`).
+    Returns: :class:`ArmForces`.
+    """
+    gradient = ARM_PASS_GRADIENT if gradient is None else gradient
+    if gradient not in _GRADIENTS:
+        raise ValueError(f"gradient: expected one of {_GRADIENTS}, got {gradient!r}")
+    if gradient == "autodiff":
+        return _arm_pass(arm, trunk, qa_t, qda_t, qdda_t, ball)[0]
+    leaves, tree = jax.tree.flatten((arm, trunk, ball))
+    return _arm_pass_adjoint(tree, qa_t, qda_t, qdda_t, *leaves)
 
 
 _METHODS = {"trace": trace_form_time_last, "rnea": newton_euler_time_last}
