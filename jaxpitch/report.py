@@ -8,7 +8,8 @@ is argument parsing, progress and exit codes around these two calls::
     files = jaxpitch.report.write_all(rep, "results/my_sweep")
 
 :func:`analyse` checks every returned motion against finite differences
-(:func:`jaxpitch.optimize.check_stationary`), computes the torques, Table 3, the
+(:func:`jaxpitch.optimize.check_stationary`), computes the implicit sensitivities of the verified
+optima (:mod:`jaxpitch.sensitivity`), the torques, Table 3, the
 grouping (margin rule and rate rule), the pitch events against published ranges, the
 ball flights and the plausibility flags; :func:`write_all` writes ``table3.csv/.md``,
 ``summary.json``, ``motions.npz``, the model's markers per ball (``markers_<ball>.csv``,
@@ -26,6 +27,7 @@ import glob
 import io
 import logging
 import os
+import types
 
 import jax
 import numpy as np
@@ -38,6 +40,10 @@ from jaxpitch.model import ARM, JOINT_INDEX, N_TRUNK
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.objective import ARM_COORDINATES, TERM_NAMES, terms
 from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, check_stationary, status_name
+from jaxpitch.sensitivity import (
+    OUTPUT_NAMES, OUTPUT_UNITS, PARAMETER_NAMES, PARAMETER_UNITS, STATIONARY_SLACK, sensitivities,
+)
+from jaxpitch.sensitivity import status_name as sensitivity_status_name
 
 #: Per-ball outputs of every run, to remove those of balls no longer in a run that reuses the folder.
 PER_BALL_OUTPUTS = ("joint_angles_{}.png", "velocity_{}.png", "joint_torque_{}.png", "markers_{}.csv",
@@ -73,7 +79,8 @@ class SweepReport:
     paper's groups; flags: plausibility findings per ball; source, settings, config,
     optimisation_seconds, platform: what produced it; arm (:class:`jaxpitch.model.ArmModel`)
     and balls (name -> :class:`jaxpitch.balls.Ball`): the model, for the marker files
-    (:func:`jaxpitch.markers.markers_from_report`; None / empty in a report built by hand).
+    (:func:`jaxpitch.markers.markers_from_report`; None / empty in a report built by hand);
+    sensitivity: per ball, summary.json's ``sensitivity`` object (:func:`sensitivity_entries`).
     """
 
     names: list
@@ -96,6 +103,7 @@ class SweepReport:
     platform: str = ""
     arm: object = None
     balls: dict = dataclasses.field(default_factory=dict)
+    sensitivity: dict = dataclasses.field(default_factory=dict)
 
     @property
     def unconverged(self) -> list:
@@ -143,9 +151,57 @@ def _plausibility(names, rows, taus) -> dict:
     return flags
 
 
+def _sensitivity_entry(s) -> dict:
+    """summary.json's ``sensitivity`` object of one ball from its Sensitivities (None: skipped, every number null)."""
+    status = "skipped" if s is None else sensitivity_status_name(s.status)
+    if s is None:
+        nan = np.nan
+        s = types.SimpleNamespace(rel_grad=nan, hessian_condition=nan, hessian_min_eig=nan, hessian_max_eig=nan,
+                                  parameters=np.full(len(PARAMETER_NAMES), nan), values=np.full(len(OUTPUT_NAMES), nan),
+                                  jacobian=np.full((len(OUTPUT_NAMES), len(PARAMETER_NAMES)), nan))
+    jac = np.asarray(s.jacobian, dtype=float)
+    return {
+        "status": status, "rel_grad_norm": float(s.rel_grad), "hessian_condition": float(s.hessian_condition),
+        "hessian_min_eigenvalue": float(s.hessian_min_eig), "hessian_max_eigenvalue": float(s.hessian_max_eig),
+        "parameters": {p: float(s.parameters[j]) for j, p in enumerate(PARAMETER_NAMES)},
+        "parameter_units": dict(zip(PARAMETER_NAMES, PARAMETER_UNITS)),
+        "outputs": {o: float(s.values[k]) for k, o in enumerate(OUTPUT_NAMES)},
+        "output_units": dict(zip(OUTPUT_NAMES, OUTPUT_UNITS)),
+        "derivatives": {o: {p: float(jac[k, j]) for j, p in enumerate(PARAMETER_NAMES)}
+                        for k, o in enumerate(OUTPUT_NAMES)},
+    }
+
+
+def sensitivity_entries(arm, motion: Motion, stacked, res: dict, config: OptimizeConfig, solver: dict) -> dict:
+    """Per ball, the implicit sensitivities of its optimum for summary.json (:func:`jaxpitch.sensitivity.sensitivities`).
+
+    Computed, in one vmapped program, for the balls whose motion is a verified stationary point
+    (``solver[name]["verified"]``) with a relative gradient within the sensitivities' tolerance;
+    the others get status ``"skipped"`` and nulls (no derivative of a point that is not an optimum).
+    The weights are the last inner loop's, held fixed (docs/model.md, "Sensitivities").
+
+    Args: arm, motion (the grid), config: the sweep's; stacked: the balls stacked in ``res["names"]``'
+    order; res: :func:`jaxpitch.sweep.run_sweep`'s dict; solver: :func:`_solver_entry` per ball.
+    """
+    names = list(res["names"])
+    grad = np.asarray(res["grad_norm"], dtype=float)
+    todo = [i for i, n in enumerate(names) if solver[n]["verified"] and np.isfinite(grad[i])
+            and grad[i] <= STATIONARY_SLACK * REL_GRAD_TOL]
+    found = {}
+    if todo:
+        idx = np.asarray(todo)
+        sub = jax.tree.map(lambda x: np.asarray(x)[idx], stacked)
+        # every array an argument (none closed over: XLA would constant-fold the model)
+        fn = jax.jit(jax.vmap(lambda a, t, q, b, w: sensitivities(a, Motion(t=t, q=q), b, w, config.objective),
+                              in_axes=(None, None, 0, 0, 0)))
+        s = jax.device_get(fn(arm, motion.t, np.asarray(res["q"])[idx], sub, np.asarray(res["weights"])[idx]))
+        found = {names[i]: jax.tree.map(lambda x, k=k: x[k], s) for k, i in enumerate(todo)}
+    return {n: _sensitivity_entry(found.get(n)) for n in names}
+
+
 def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig, *, source: str = "",
             settings: dict | None = None, optimisation_seconds: float | None = None,
-            progress=logging.getLogger(__name__).info) -> SweepReport:
+            progress=logging.getLogger(__name__).info, sensitivity: bool = True) -> SweepReport:
     """What a finished sweep means: checks, torques, Table 3, groups, events, flights, flags.
 
     Args:
@@ -153,6 +209,10 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
       source, settings, optimisation_seconds: recorded in summary.json and report.md.
       progress: callable taking one line per stage (the solver table included), or None for
         none; default: INFO on the ``jaxpitch.report`` logger.
+      sensitivity: compute the implicit sensitivities of the verified optima (:func:`sensitivity_entries`;
+        one compiled program: ~60 s for 8 balls at n_basis 15 on 2 busy CPU cores without the compile
+        cache, ~7 s with it); False: every ball's
+        ``sensitivity`` is ``"skipped"``.
     """
     say = progress or (lambda _s: None)
     names = list(res["names"])
@@ -167,6 +227,10 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
         say(f"  {n:18s} {b['status']:15s} outer {b['outer_iterations']:2d}  BFGS iterations {b['iterations']:5d}  "
             f"rel. gradient {b['rel_grad_norm']:.1e}  dq {b['last_change_rad']:.1e}  "
             f"finite differences {'agree' if b['fd_check']['agrees'] else 'DISAGREE'}")
+    sens = {}
+    if sensitivity:
+        say("sensitivities by implicit differentiation at the verified optima...")
+        sens = sensitivity_entries(arm, motion, stacked, res, config, solver)
     say("analysing and plotting...")
     # torques of every motion (held before release, free after), one vmapped call
     tau_all = jax.jit(jax.vmap(lambda q, b: terms(arm, Motion(t=motion.t, q=q), b, config.objective).tau))(
@@ -194,7 +258,8 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
                        flights=flights, groups=groups, rate_groups=rate_groups, event_checks=event_checks,
                        comparison=comparison, flags=_plausibility(names, rows, taus), config=config, source=source,
                        settings=dict(settings or {}), optimisation_seconds=optimisation_seconds,
-                       platform=jax.devices()[0].platform, arm=arm, balls={n: balls[n] for n in names})
+                       platform=jax.devices()[0].platform, arm=arm, balls={n: balls[n] for n in names},
+                       sensitivity=sens)
 
 
 def table3_files(names, rows) -> tuple[str, str]:
@@ -236,6 +301,7 @@ def summary(rep: SweepReport) -> dict:
             "paper_group": analysis.PAPER_GROUPS.get(n),
             "flight_time_s": rep.flights[n][2] if n in rep.flights else None,
             "arrival_speed_mps": rep.flights[n][3] if n in rep.flights else None,
+            "sensitivity": rep.sensitivity.get(n) or _sensitivity_entry(None),
         }
     return out
 
@@ -368,6 +434,47 @@ def write_figures(rep: SweepReport, out: str, *, animation="gif", formats=("png"
     return figs
 
 
+#: report.md's sensitivity columns: (output, its label, scale to the printed unit).
+_SENSITIVITY_COLUMNS = (("release_margin", "margin [m/s]", 1.0), ("release_time", "t* [ms]", 1e3),
+                        ("peak_torque_theta8", "peak elbow flexion torque [N m]", 1.0))
+
+
+def _sensitivity_lines(rep: SweepReport) -> list:
+    """report.md's "Sensitivities" section: the change of each output for +1 % ball mass and radius."""
+    lines = ["", "## Sensitivities", "",
+             "Implicit differentiation at each verified optimum (the implicit function theorem on the inner problem's "
+             "stationarity, exact Hessian; the weights W0..W4 of the last inner loop held fixed: docs/model.md, "
+             "\"Sensitivities\"): the change of each output for +1 % of the ball's mass (m) and of its radius (r), "
+             "to first order. t* and the margin are the continuous release's (C1), not the release sample's; "
+             "every derivative, by every parameter, is in summary.json.", ""]
+    head = ["ball", "status", "cond(H)"]
+    for _, label, _ in _SENSITIVITY_COLUMNS:
+        head += [f"{label} +1 % m", f"{label} +1 % r"]
+    head += ["E* [%] +1 % m", "E* [%] +1 % r"]
+    lines += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for n in rep.names:
+        s = rep.sensitivity.get(n) or _sensitivity_entry(None)
+        d, par, out = s["derivatives"], s["parameters"], s["outputs"]
+
+        def change(o, p, scale=1.0):
+            v = d[o][p]
+            return "-" if v is None or par[p] is None or not np.isfinite(v) else f"{0.01 * par[p] * v * scale:+.3g}"
+
+        cells = [n, s["status"], "-" if s["hessian_condition"] is None or not np.isfinite(s["hessian_condition"])
+                 else f"{s['hessian_condition']:.2g}"]
+        for o, _, scale in _SENSITIVITY_COLUMNS:
+            cells += [change(o, "ball_mass", scale), change(o, "ball_radius", scale)]
+        e = out["objective"]
+        scale = 100.0 / e if e else float("nan")
+        cells += [change("objective", "ball_mass", scale), change("objective", "ball_radius", scale)]
+        lines.append("| " + " | ".join(cells) + " |")
+    if any((rep.sensitivity.get(n) or {}).get("status", "skipped") != "ok" for n in rep.names):
+        lines += ["", "`skipped`: not a verified stationary point (no derivative of a point that is not an optimum); "
+                  "`not_positive_definite` / `ill_conditioned`: the Hessian does not determine the optimum's motion "
+                  "(jaxpitch.sensitivity.SensitivityStatus)."]
+    return lines
+
+
 def report_markdown(rep: SweepReport, figures) -> str:
     """report.md: Table 3 against both readings, grouping, solver, events, plausibility, figures."""
     names, rows, res = rep.names, rep.rows, rep.res
@@ -412,6 +519,7 @@ def report_markdown(rep: SweepReport, figures) -> str:
     if rep.unconverged:
         lines += ["", f"**Not converged: {', '.join(rep.unconverged)}.** Their motions are where the budget stopped, "
                   "not optima; read their rows of Table 3 and their figures with that in mind."]
+    lines += _sensitivity_lines(rep)
     checks = rep.event_checks
     lines += ["", "## Pitch events against published ranges", "",
               "Measured on each optimised motion (analysis.pitch_events; FC = release - 0.158 s); "

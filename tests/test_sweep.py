@@ -21,7 +21,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 #: The CLI's persistent compilation cache for these tests (kept out of ~/.cache).
-CACHE = os.path.join(ROOT, ".pytest_cache", "jaxpitch-xla")
+CACHE = os.environ["JAXPITCH_CACHE_DIR"]  # the suite's compile cache (tests/conftest.py)
 
 
 def run(*args, cwd=ROOT, timeout=600):
@@ -215,7 +215,10 @@ def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
     """jaxpitch.report.analyse + write_all give a Python user the CLI's outputs (no CLI involved)."""
     (arm, m, balls, cfg), res = small_sweep
     lines = []
-    rep = report.analyse(arm, m, balls, res, cfg, source="test", settings={"n_basis": 6}, progress=lines.append)
+    # sensitivity=False: their program is the analysis' largest compile (~20 s); tests/test_sensitivity.py
+    # checks them, the fresh-clone main job writes them (docs/outputs.md), here they are "skipped"
+    rep = report.analyse(arm, m, balls, res, cfg, source="test", settings={"n_basis": 6}, progress=lines.append,
+                         sensitivity=False)
     assert lines[0].startswith("checking stationarity") and any("finite differences agree" in ln for ln in lines)
     assert rep.names == ["golf", "basketball"] and rep.unconverged == []
     files = report.write_all(rep, tmp_path, animation=False)
@@ -231,6 +234,7 @@ def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["all_converged"] and s["balls"]["golf"]["fd_check"]["agrees"]
     assert s["balls"]["golf"]["status"] == "converged" and set(s["balls"]["golf"]["terms"]) == set(TERM_NAMES)
+    assert s["balls"]["golf"]["sensitivity"]["status"] == "skipped"  # asked for none
     md = (tmp_path / "report.md").read_text()
     for section in ("## Table 3", "## Grouping", "## Solver", "## Pitch events", "## Plausibility", "## Figures"):
         assert section in md
