@@ -26,6 +26,30 @@ do (finished balls are skipped, and the inner loops start warm and need fewer
 iterations: golf and basketball at the main job's settings take 6.9, 0.85, 0.12,
 0.03, 0.02, 0.01 s on 2 CPU cores), so it is written ``ETA <= ...``; balls usually
 converge long before ``max_outer``, so it is often far above the time left.
+
+Parallel (``devices=``, and every process of a ``jax.distributed`` run): the ball
+axis is padded to a multiple of the device count (the padding repeats the last
+ball, starts as finished and is dropped) and split in contiguous blocks over a 1-D
+:class:`jax.sharding.Mesh` of the devices with axis ``"balls"`` (the state is one
+``jax.Array`` with a ``NamedSharding``); each device runs the one-device program on
+its block, all dispatched before any is waited for, so the devices run at once.
+Not one SPMD program (``jax.shard_map`` over the mesh, tried first): XLA compiles
+the partitioned program's arithmetic differently (measured, jaxlib 0.10.2 on a CPU:
+E agrees, dE/dy differs by 1e-12 relative at the first evaluation) and BFGS
+amplifies that (1e-6 apart after 16 iterations; a full run may end in another local
+optimum, docs/model.md "Convergence"), while the one-device program on every
+device gives the one-device run's results bitwise. The price: an executable is
+bound to its device, so XLA compiles the program once per device (in parallel
+threads; XLA:CPU already spreads one compilation over the cores, so on a CPU the
+compile time grows with the device count; the jobs' persistent compile cache keeps
+every copy for the next run, and on GPUs it serves one copy to every device). Across processes
+each process optimises its contiguous share of the balls on its local devices;
+after every outer iteration the states are gathered
+(:func:`jax.experimental.multihost_utils.process_allgather`, over JAX's CPU
+collectives, gloo, or NCCL on GPUs), so every process takes the same loop decisions
+and holds the whole result; process 0 alone reads and writes the checkpoint and
+reports progress. The checkpoint is the gathered (host) state, the same file
+whatever the device or process count, so a run may resume with another.
 """
 
 from __future__ import annotations
@@ -40,16 +64,22 @@ from collections import OrderedDict
 
 import jax
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from jaxpitch.balls import stack_balls
 from jaxpitch.files import atomic_save_npz
 from jaxpitch.log import format_seconds
 from jaxpitch.motion import Motion
 from jaxpitch.optimize import (
-    RUNNING, OptimizeConfig, outer_init, outer_step, result, state_from_arrays, state_to_arrays, status_name,
+    RUNNING, OptimizeConfig, Status, outer_init, outer_step, result, state_from_arrays, state_to_arrays, status_name,
 )
 
 CHECKPOINT = "checkpoint.npz"
+#: The mesh axis the balls are sharded over.
+BALL_AXIS = "balls"
+#: The status the padding entries start with (finished: the loop never waits for them; dropped).
+_PAD_STATUS = int(Status.MAX_ITERATIONS)
 
 #: The default destination of the progress lines (INFO; jaxpitch.log lists the loggers).
 logger = logging.getLogger(__name__)
@@ -110,6 +140,11 @@ def _sweep_step(arm, t, state, balls, *, config: OptimizeConfig, batch: int, lab
 
     labels: (mass, name) pairs naming the balls in the inner progress lines (``config.progress_every > 0``).
     """
+    return _map_balls(arm, t, state, balls, config, batch, labels)
+
+
+def _map_balls(arm, t, state, balls, config: OptimizeConfig, batch: int, labels):
+    """``outer_step`` for each ball of the stacked ``state``/``balls``: ``lax.map`` over groups of ``batch``."""
     one = lambda sb: outer_step(arm, t, sb[1], sb[0], config, ball_labels=labels)  # noqa: E731
     return jax.lax.map(one, (state, balls), batch_size=batch if batch > 1 else None)
 
@@ -131,43 +166,152 @@ _COMPILED_MAX = 8
 _CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 
-def _compiled_step(args, config: OptimizeConfig, batch: int, labels, say):
-    """The compiled :func:`_sweep_step` for ``args`` = (arm, t, state, balls): from memory, or compiled now.
+def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say, devices):
+    """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
-    Compiling says so before and after (with the duration: tracing and XLA, and
+    From memory, or compiled now: lowered one after another, XLA's compilations in parallel
+    threads (one per device: an executable is bound to its device; XLA compiles the same program
+    for each). Compiling says so before and after (with the duration: tracing and XLA, and
     whether XLA's program came from the persistent compile cache).
     """
-    leaves, tree = jax.tree.flatten(args)
-    key = (config, batch, labels, tree, tuple(jax.typeof(x) for x in leaves))
-    if key in _COMPILED:
-        _COMPILED.move_to_end(key)
-        return _COMPILED[key]
-    say("compiling the optimiser (once per settings)...")
-    t0 = time.perf_counter()
-    lowered = _sweep_step.lower(*args, config=config, batch=batch, labels=labels)
-    t1 = time.perf_counter()
-    hits = []
+    keys = []
+    for args, dev in zip(per_device, devices):
+        leaves, tree = jax.tree.flatten(args)
+        keys.append((config, batch, labels, dev, tree, tuple(jax.typeof(x) for x in leaves)))
+    missing = [i for i, k in enumerate(keys) if k not in _COMPILED]
+    if missing:
+        n_dev = "" if len(per_device) == 1 else f" for {len(per_device)} devices"
+        say(f"compiling the optimiser{n_dev} (once per settings)...")
+        t0 = time.perf_counter()
+        lowered = {i: _sweep_step.lower(*per_device[i], config=config, batch=batch, labels=labels) for i in missing}
+        t1 = time.perf_counter()
+        hits = []
 
-    def on_event(event, **_kw):
-        if event == _CACHE_HIT_EVENT:
-            hits.append(event)
+        def on_event(event, **_kw):
+            if event == _CACHE_HIT_EVENT:
+                hits.append(event)
 
-    jax.monitoring.register_event_listener(on_event)
-    try:
-        compiled = lowered.compile()
-    finally:
-        jax.monitoring.unregister_event_listener(on_event)
-    t2 = time.perf_counter()
-    say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {t1 - t0:.1f} s, XLA {t2 - t1:.1f} s"
-        + (", from the persistent compile cache)" if hits else ")"))
-    _COMPILED[key] = compiled
-    while len(_COMPILED) > _COMPILED_MAX:
+        jax.monitoring.register_event_listener(on_event)
+        try:
+            if len(missing) == 1:
+                compiled = {missing[0]: lowered[missing[0]].compile()}
+            else:
+                from concurrent.futures import ThreadPoolExecutor
+
+                with ThreadPoolExecutor(len(missing)) as pool:
+                    compiled = dict(zip(missing, pool.map(lambda i: lowered[i].compile(), missing)))
+        finally:
+            jax.monitoring.unregister_event_listener(on_event)
+        t2 = time.perf_counter()
+        cached = "" if not hits else (", from the persistent compile cache)" if len(hits) >= len(missing)
+                                       else f", {len(hits)} of {len(missing)} from the persistent compile cache)")
+        say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {t1 - t0:.1f} s, XLA {t2 - t1:.1f} s"
+            + (cached or ")"))
+        for i in missing:
+            _COMPILED[keys[i]] = compiled[i]
+    for k in keys:
+        _COMPILED.move_to_end(k)
+    out = [_COMPILED[k] for k in keys]
+    while len(_COMPILED) > max(_COMPILED_MAX, len(keys)):
         _COMPILED.popitem(last=False)
-    return compiled
+    return out
+
+
+def _device_list(devices) -> tuple | None:
+    """``run_sweep``'s ``devices`` as a tuple of this process's devices (None: one device, unsharded)."""
+    if devices is None:
+        return None
+    local = jax.local_devices()
+    if isinstance(devices, int) and not isinstance(devices, bool):
+        if devices < 1:
+            raise ValueError(f"devices: expected a positive integer (devices to shard the balls over), got {devices}")
+        if devices > len(local):
+            raise ValueError(f"devices: {devices} requested, but this process has {len(local)} "
+                             f"{local[0].platform} device(s); on a CPU set the count (one device per core) before the "
+                             "first computation: jax.config.update('jax_num_cpu_devices', n), or the jobs' --devices")
+        return tuple(local[:devices])
+    try:
+        devs = tuple(devices)
+    except TypeError:
+        raise ValueError(f"devices: expected None, a positive integer or a list of devices, got {devices!r}") from None
+    if not devs or not all(isinstance(d, jax.Device) for d in devs) or len(set(devs)) != len(devs):
+        raise ValueError(f"devices: expected distinct jax devices, got {devices!r}")
+    foreign = [d for d in devs if d not in local]
+    if foreign:
+        raise ValueError(f"devices: {foreign} are not devices of this process (jax.local_devices())")
+    return devs
+
+
+class _Layout:
+    """Where the balls run: this process's share (contiguous), padded to its devices; how to gather.
+
+    n: balls; per_process: each process's share (the last ones padded with copies of the last
+    ball); index: this process's rows of the stacked balls, its share then the padding to a
+    multiple of its device count; real: which of them are balls of the sweep (not padding);
+    mesh / sharding: the 1-D mesh (axis ``"balls"``) of this process's devices and the ball axis
+    split over it in contiguous blocks.
+    """
+
+    def __init__(self, n: int, devices: tuple | None):
+        self.processes, self.process = jax.process_count(), jax.process_index()
+        if devices is None and self.processes > 1:  # this process's first device: never a global default
+            devices = tuple(jax.local_devices()[:1])
+        self.n, self.devices = n, devices
+        self.per_process = -(-n // self.processes)
+        n_dev = 1 if devices is None else len(devices)
+        share = np.arange(self.process * self.per_process, (self.process + 1) * self.per_process)
+        local_n = -(-len(share) // n_dev) * n_dev
+        padded = np.concatenate([share, np.full(local_n - len(share), share[-1])])
+        self.real = (padded < n) & (np.arange(local_n) < len(share))
+        self.index = np.minimum(padded, n - 1)
+        self.trivial = devices is None
+        if not self.trivial:
+            self.mesh = Mesh(np.asarray(devices, dtype=object), (BALL_AXIS,))
+            self.sharding = NamedSharding(self.mesh, P(BALL_AXIS))
+
+    def local_state(self, state):
+        """This process's rows of the gathered state (host); padding entries finished (the loop ignores them)."""
+        st = jax.tree.map(lambda x: np.asarray(x)[self.index], state)
+        return st._replace(status=np.where(self.real, st.status, _PAD_STATUS).astype(st.status.dtype))
+
+    def shard(self, tree):
+        """Host arrays with this process's balls first -> arrays with the ball axis sharded over the mesh."""
+        return jax.device_put(tree, self.sharding)
+
+    def blocks(self, tree) -> list:
+        """A sharded pytree as one pytree per device (its block of balls), in the mesh's order."""
+        leaves, treedef = jax.tree.flatten(tree)
+        by_dev = [{sh.device: sh.data for sh in x.addressable_shards} for x in leaves]
+        return [jax.tree.unflatten(treedef, [m[d] for m in by_dev]) for d in self.devices]
+
+    def assemble(self, per_device: list):
+        """The inverse of :meth:`blocks`: per-device blocks -> one pytree sharded over the mesh."""
+        treedef = jax.tree.structure(per_device[0])
+        cols = zip(*(jax.tree.leaves(b) for b in per_device))
+        return jax.tree.unflatten(treedef, [
+            jax.make_array_from_single_device_arrays((sum(x.shape[0] for x in c), *c[0].shape[1:]), self.sharding,
+                                                     list(c)) for c in cols])
+
+    def gather(self, local_host):
+        """The whole stacked state (host) from this process's rows: every process's share, padding dropped."""
+        share = jax.tree.map(lambda x: np.asarray(x)[: self.per_process], local_host)
+        if self.processes > 1:
+            from jax.experimental import multihost_utils
+
+            share = multihost_utils.process_allgather(share, tiled=True)
+        return jax.tree.map(lambda x: np.asarray(x)[: self.n], share)
+
+    def broadcast(self, host):
+        """Process 0's ``host`` state on every process (a resumed checkpoint is read by process 0 only)."""
+        if self.processes == 1:
+            return host
+        from jax.experimental import multihost_utils
+
+        return jax.tree.map(np.asarray, multihost_utils.broadcast_one_to_all(host))
 
 
 def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = OptimizeConfig(), *,
-              out_dir=None, resume: bool = False, progress=logger.info, batch: int = 1) -> dict:
+              out_dir=None, resume: bool = False, progress=logger.info, batch: int = 1, devices=None) -> dict:
     """Optimise ``motion`` for every ball of ``balls``; returns numpy arrays per ball.
 
     Args:
@@ -187,6 +331,18 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         1.5x the optimisation time on 2 CPU cores), and the step is compiled separately.
       batch: balls vmapped together (>= 1); groups run one after another
         (``lax.map``). Results agree to rounding and the convergence tolerance.
+      devices: None (one device, as without sharding), a positive integer n (the first n of
+        ``jax.local_devices()``) or a list of this process's devices: the balls are sharded over
+        them (contiguous blocks over a mesh with axis ``"balls"``, padded to a multiple of their
+        count; each device runs the one-device program on its block, so the results are the
+        one-device run's, bitwise as measured; one XLA compile per device). On a CPU the device
+        count (one per core) must be set before the first computation
+        (``jax.config.update("jax_num_cpu_devices", n)``; the jobs' ``--devices``). Under
+        ``jax.distributed`` (``jax.process_count() > 1``) every process calls this with the same
+        arguments and optimises its contiguous share of the balls on its own ``devices``; the
+        states are gathered after every outer iteration, every process returns the whole result,
+        and only process 0 reports progress and reads and writes the checkpoint (``out_dir`` need
+        only exist for process 0).
     Returns:
       dict with ``names`` and, leading axis = ball, the fields of
       :class:`jaxpitch.optimize.Result`: ``q`` (B, N, 12), ``value``, ``weights``,
@@ -198,28 +354,49 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     """
     if not (isinstance(batch, int) and not isinstance(batch, bool) and batch >= 1):
         raise ValueError(f"batch: expected an integer >= 1 (balls vmapped together), got {batch!r}")
+    layout = _Layout(len(balls), _device_list(devices))
+    main = layout.process == 0
+    if not main:  # process 0 reports for all; the others' lines would repeat its own
+        progress = None
     names = list(balls)
     stacked = stack_balls([balls[n] for n in names])
     n_b = len(names)
     key = fingerprint(names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
     state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
-    if path is not None and os.path.exists(path):
+    if main and path is not None and os.path.exists(path):
         state = _checkpoint_state(path, key, state, resume, progress) or state
     host = jax.device_get(state)
     say = progress or (lambda _line: None)
     labels = _ball_labels(names, stacked) if config.progress_every > 0 else None
+    if layout.trivial:  # one device, one process: today's program, the state stays on the device
+        run_args, on = (arm, motion.t, state, stacked), [None]
+    else:  # the ball axis sharded over the mesh; each device runs the one-device program on its block
+        host = layout.broadcast(host)
+        state = layout.shard(layout.local_state(host))
+        sharded_balls = layout.shard(stack_balls([balls[names[i]] for i in layout.index]))
+        on = list(layout.devices)
+        fixed = [(jax.device_put(arm, d), jax.device_put(motion.t, d), b)
+                 for d, b in zip(on, layout.blocks(sharded_balls))]
     step, t_start = None, time.perf_counter()
     while np.any(host.status == RUNNING):
+        per_device = ([run_args] if layout.trivial else
+                      [(a, t, s, b) for (a, t, b), s in zip(fixed, layout.blocks(state))])
         if step is None:  # compiled ahead of time: the first outer iteration is timed without it
-            step = _compiled_step((arm, motion.t, state, stacked), config, batch, labels, say)
+            step = _compiled_steps(per_device, config, batch, labels, say, on)
         t_iter = time.perf_counter()
-        state = step(arm, motion.t, state, stacked)
-        host = jax.device_get(state)
+        outs = [f(*args) for f, args in zip(step, per_device)]  # dispatched, none waited for: the devices run at once
+        if layout.trivial:
+            state = outs[0]
+            run_args = (*run_args[:2], state, run_args[3])
+            host = jax.device_get(state)
+        else:
+            state = layout.assemble(outs)
+            host = layout.gather(jax.device_get(state))
         if config.progress_every > 0:
             jax.effects_barrier()  # the inner lines of this iteration before its summary
         spent = time.perf_counter() - t_iter
-        if path is not None:
+        if main and path is not None:
             atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
             logger.debug(f"checkpoint written: {path}")
         if progress:

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import warnings
 
+import jax
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -105,7 +106,12 @@ def test_zero_byte_cache_entries_are_removed(tmp_path):
     cache.mkdir()
     (cache / "empty-entry").write_bytes(b"")
     (cache / "good-entry").write_bytes(b"data")
-    assert sweep_balls._setup_compile_cache(str(cache))
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        assert sweep_balls.setup_compile_cache(str(cache))
+        assert jax.config.jax_compilation_cache_dir == str(cache)
+    finally:  # this worker goes on with the suite's cache (tests/conftest.py)
+        jax.config.update("jax_compilation_cache_dir", before)
     assert sorted(os.listdir(cache)) == ["good-entry"]
 
 
@@ -255,7 +261,7 @@ def test_a_full_disk_names_the_file_and_keeps_the_old_one(tmp_path, capsys):
 #: reading the progress line lands inside the next one.
 KILL_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "4", "--max-iter", "100",
              "--max-outer", "3", "--no-animation"]
-CACHE = ROOT / ".pytest_cache" / "jaxpitch-xla"  # the compiled programs of tests/test_sweep.py's runs
+CACHE = os.environ["JAXPITCH_CACHE_DIR"]  # the suite's compile cache (tests/conftest.py)
 
 
 def _sweep(out, *extra, kill_on=None):

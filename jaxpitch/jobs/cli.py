@@ -15,13 +15,23 @@ indented under the job's), WARNING and above to stderr as ``<name>: warning: ...
   inner BFGS lines every :data:`VERBOSE_PROGRESS_EVERY` iterations;
 - ``--quiet``: WARNING, nothing on stdout; warnings and errors on stderr as always, the
   exit status unchanged (the outputs are in the files).
+
+Parallel runs (:func:`add_parallel_options`, :func:`setup_parallel`): ``--devices N|all`` shards the
+balls over N devices of this process (on a CPU one device per core, made by JAX's
+``jax_num_cpu_devices`` before the first computation; on GPUs the GPUs), and ``--processes N
+--coordinator HOST:PORT --process-id K`` runs one of N cooperating processes
+(:func:`jax.distributed.initialize`; ``--coordinator`` defaults to ``$JAX_COORDINATOR_ADDRESS``).
+An entry point calls :func:`setup_parallel` first, before any computation, and only the process
+where ``is_main`` holds writes outputs.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
+import os
 import sys
 import warnings
 
@@ -164,3 +174,152 @@ def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
         except BAD_INPUT as e:
             print(f"{name}: error: {' '.join(str(e).split())}", file=sys.stderr)
             return EXIT_BAD_INPUT
+
+
+# ------------------------------------------------------------------------------ parallel runs
+#: ``--devices all``: every device of the process (on a CPU one per core).
+ALL_DEVICES = "all"
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def device_count_arg(text: str):
+    """argparse type of ``--devices``: an integer >= 1 or ``all``."""
+    if text.strip().lower() == ALL_DEVICES:
+        return ALL_DEVICES
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or {ALL_DEVICES!r}, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or {ALL_DEVICES!r}, got {value}")
+    return value
+
+
+def cpu_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def add_parallel_options(parser: argparse.ArgumentParser) -> None:
+    """``--devices N|all``, ``--processes N``, ``--coordinator HOST:PORT``, ``--process-id K``."""
+    g = parser.add_argument_group("parallel runs (the balls sharded over devices and processes)")
+    g.add_argument("--devices", type=device_count_arg, default=1, metavar="N|all",
+                   help="devices to shard the balls over (default 1; 'all': every GPU, or on a CPU one device per "
+                        f"core, {cpu_cores()} here); each device runs the one-device program on its block of balls, so the "
+                        "results are the one-device run's; the compilation is repeated per device (the compile cache "
+                        "keeps every copy)")
+    g.add_argument("--processes", type=positive_int, default=None, metavar="N",
+                   help="run as one of N cooperating processes (jax.distributed; start all N with the same arguments "
+                        "and their own --process-id): each optimises its share of the balls on its --devices, "
+                        "process 0 gathers the results and alone writes the outputs")
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                   help="with --processes: process 0's address, a free port on its host (default "
+                        "$JAX_COORDINATOR_ADDRESS)")
+    g.add_argument("--process-id", type=nonnegative_int, default=None, metavar="K",
+                   help="with --processes N: this process's number, 0 .. N-1 (0 writes the outputs)")
+
+
+@dataclasses.dataclass(frozen=True)
+class Parallel:
+    """What :func:`setup_parallel` set up.
+
+    devices: for the library's ``devices=`` argument (``jaxpitch.sweep.run_sweep``): None for one
+    device (the unsharded program), else the device count; process / processes: this process's
+    number and the count (0 / 1 without ``--processes``); is_main: whether this process writes.
+    """
+
+    devices: int | None = None
+    process: int = 0
+    processes: int = 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.process == 0
+
+    def describe(self) -> str:
+        """One line for the job's log, e.g. ``2 devices (cpu) per process, process 0 of 2``."""
+        import jax
+
+        n = self.devices or 1
+        text = f"{n} device{'s' if n > 1 else ''} ({jax.local_devices()[0].platform})"
+        if self.processes > 1:
+            text += f" per process, process {self.process} of {self.processes}"
+        return text
+
+
+def _coordinator_of(text: str) -> str:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--coordinator: expected HOST:PORT (process 0's host and a free port), got {text!r}")
+    return text
+
+
+def setup_parallel(args) -> Parallel:
+    """Set up the devices and processes ``args`` ask for; call it before any computation.
+
+    Reads ``args.devices`` (int or ``"all"``), ``args.processes``, ``args.coordinator``,
+    ``args.process_id`` (:func:`add_parallel_options`; missing attributes mean the defaults).
+    With the defaults (one device, one process) it changes nothing. Otherwise, on a CPU, it sets
+    JAX's device count (``jax_num_cpu_devices``: the requested count, at most one per core), then
+    joins the processes (:func:`jax.distributed.initialize`; on a CPU JAX's gloo collectives carry
+    the gathering), and checks the count against the devices JAX then has. Raises ValueError naming
+    the option (one line and exit 2 under :func:`run_guarded`).
+    """
+    devices = getattr(args, "devices", 1)
+    processes = getattr(args, "processes", None)
+    coordinator = getattr(args, "coordinator", None)
+    process_id = getattr(args, "process_id", None)
+    n_proc = 1 if processes is None else processes
+    if n_proc == 1:
+        if coordinator is not None or process_id is not None:
+            given = "--coordinator" if coordinator is not None else "--process-id"
+            raise ValueError(f"{given}: only applies to a run of several processes; give --processes N (N > 1)")
+    else:
+        coordinator = coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+        if not coordinator:
+            raise ValueError(f"--processes {n_proc}: needs --coordinator HOST:PORT (process 0's host and a free port; "
+                             "or $JAX_COORDINATOR_ADDRESS)")
+        _coordinator_of(coordinator)
+        if process_id is None:
+            raise ValueError(f"--processes {n_proc}: needs --process-id K (0 .. {n_proc - 1}; 0 writes the outputs)")
+        if process_id >= n_proc:
+            raise ValueError(f"--process-id: expected 0 .. {n_proc - 1} (--processes {n_proc}), got {process_id}")
+    if devices == 1 and n_proc == 1:
+        return Parallel()
+    import jax
+
+    cores = cpu_cores()
+    want = cores if devices == ALL_DEVICES else devices
+    try:  # the CPU backend's device count; no effect on GPUs
+        jax.config.update("jax_num_cpu_devices", min(want, cores))
+    except RuntimeError:  # JAX already started in this process (a library caller): its devices are checked below
+        pass
+    if n_proc > 1:
+        try:
+            jax.distributed.initialize(coordinator, n_proc, process_id)
+        except Exception as e:  # noqa: BLE001 - any failure to join is reported by option, in one line
+            raise ValueError(f"--coordinator {coordinator}: could not join the {n_proc} processes as process "
+                             f"{process_id} ({type(e).__name__}: {' '.join(str(e).split())[:300]})") from None
+    local = jax.local_devices()
+    n = len(local) if devices == ALL_DEVICES else devices
+    if n > len(local):
+        platform = local[0].platform
+        where = (f"one per CPU core, {cores} core(s)" if platform == "cpu" and len(local) >= min(want, cores)
+                 else "JAX started before --devices could set the count" if platform == "cpu" else "")
+        raise ValueError(f"--devices {devices}: only {len(local)} {platform} device(s) available"
+                         + (f" ({where})" if where else ""))
+    return Parallel(devices=None if n == 1 and n_proc == 1 else n, process=jax.process_index(),
+                    processes=jax.process_count())

@@ -35,7 +35,8 @@ from jaxpitch.jobs.compile_flags import prefer_fast_compile  # noqa: E402
 prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, job_logger, progress_every_of, run_guarded,
+    ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
+    setup_parallel,
 )
 from jaxpitch import bfgs, presets  # noqa: E402
 from jaxpitch.plotting import ANIMATION_MODES, figure_formats  # noqa: E402
@@ -83,6 +84,9 @@ def parse_args(argv=None):
     p.add_argument("--no-animation", action="store_true", help="the same as --animation none")
     p.add_argument("--format", default="png", metavar="FMT[,FMT]",
                    help="figure formats, comma-separated among png, pdf, svg (PNG at 200 dpi is always written)")
+    p.add_argument("--no-sensitivity", action="store_true",
+                   help="skip the sensitivities through each optimum (summary.json 'sensitivity': skipped; its "
+                        "program is the largest the analysis compiles)")
     p.add_argument("--c3d", action="store_true",
                    help="also write the model's markers as markers_<ball>.c3d (needs ezc3d: pip install ezc3d)")
     p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
@@ -93,6 +97,7 @@ def parse_args(argv=None):
                    help="balls vmapped together (default 1: one after another, as fast on a CPU and quicker to compile; "
                         "the number of balls on an accelerator)")
     add_logging_options(p, progress_every=True)
+    add_parallel_options(p)
     return p.parse_args(argv)
 
 
@@ -147,7 +152,7 @@ def _warn_envelope(name, mass, radius):
                           "what a human arm can do", UserWarning, stacklevel=2)
 
 
-def _setup_compile_cache(folder):
+def setup_compile_cache(folder):
     """Use ``folder`` as JAX's persistent compile cache, or warn in one line and go on without it."""
     try:
         os.makedirs(folder, exist_ok=True)
@@ -210,11 +215,12 @@ def _run(args) -> int:
     from jaxpitch.optimize import REL_GRAD_TOL
     from jaxpitch.sweep import run_sweep
 
+    par = setup_parallel(args)  # first: the device count and the processes are fixed before any computation
     t_start = time.perf_counter()
     if not args.no_compile_cache:
         # JAX's persistent compilation cache: programs that took > 1 s to compile are
         # stored on disk and reused by later runs with the same settings (optional).
-        _setup_compile_cache(args.compile_cache)
+        setup_compile_cache(args.compile_cache)
     try:
         formats = figure_formats(args.format)
     except ValueError as e:
@@ -247,21 +253,26 @@ def _run(args) -> int:
     os.makedirs(out, exist_ok=True)
     from jaxpitch.files import remove_stale_temporaries
 
-    stale = remove_stale_temporaries(out)
+    stale = remove_stale_temporaries(out) if par.is_main else []
     if stale:
         log.info(f"  removed {len(stale)} temporary file(s) an interrupted run left in {out}")
     log.info(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
     log.info(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations per inner loop, "
           f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
           f"and motion change < {config.outer_tol:g} rad; output {out}")
+    if par.devices is not None or par.processes > 1:
+        log.info(f"  balls sharded over {par.describe()}")
     log.debug(f"  {config}; compile cache: {'off' if args.no_compile_cache else args.compile_cache}")
     res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
-                    progress=logging.getLogger("jaxpitch.sweep").info)
+                    progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
     t_opt = time.perf_counter() - t_start
     log.info(f"  optimised in {t_opt:.1f} s")
+    if not par.is_main:  # the results are gathered on process 0, which writes every output
+        log.info(f"  process {par.process} of {par.processes}: done; process 0 writes the outputs")
+        return 0
     report_log = logging.getLogger("jaxpitch.report").info
     rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
-                         progress=report_log)
+                         progress=report_log, sensitivity=not args.no_sensitivity)
     for n, f in rep.flags.items():
         log.warning(f"{n}: " + "; ".join(f) + " (outside physical ranges)")
     files = report.write_all(rep, out, animation=animation, formats=formats, c3d=args.c3d,

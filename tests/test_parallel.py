@@ -1,0 +1,221 @@
+"""The sweep in parallel (issue 16, item 3): the balls sharded over 2 CPU devices of one process, and over 2
+processes on localhost (jax.distributed), each equal to the one-device run to 1e-9; the CLI's parallel options.
+
+The device count is fixed when JAX starts, so every parallel run is a fresh subprocess (a small script that
+sets up through the jobs' own helper, ``jaxpitch.jobs.cli.setup_parallel``, then calls ``run_sweep``). The
+reference is ``run_sweep(devices=None)``, the one-device program, run in the 2-device process (the same
+program as in a 1-device process: measured bitwise equal). Each subprocess pays JAX's import and the
+compilation of the sweep step, so the sweep is tiny (3 balls: an odd count, so the ball axis is padded; 4
+B-splines, 6 BFGS iterations, 2 outer iterations) and the subprocesses compile with
+``--xla_backend_optimization_level=0`` (quicker to compile; every run compared here, the reference included,
+uses the same flags, so the comparison is of the layouts, not of XLA's optimisations). With the jobs' own
+flags the same comparisons were bitwise equal too (jaxpitch/sweep.py, "Parallel").
+"""
+
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: One xdist worker runs this module, so its module-scoped reference run is made once.
+pytestmark = pytest.mark.xdist_group("parallel")
+#: Agreement with the one-device run: |a - b| <= TOL * max(1, |b|) for every float field.
+TOL = 1e-9
+BALLS = ("golf", "tennis", "basketball")
+
+WORKER = textwrap.dedent('''
+    """Tiny sweep(s) after the jobs' parallel set-up; process 0 saves each run as <out>/<label>.npz."""
+    import argparse, json, sys
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxpitch.jobs.compile_flags import prefer_fast_compile
+
+    prefer_fast_compile()
+    from jaxpitch.jobs.cli import setup_parallel
+
+    spec = json.loads(sys.argv[1])
+    par = setup_parallel(argparse.Namespace(**spec["parallel"]))  # before any computation
+    import numpy as np
+    from jaxpitch import bfgs
+    from jaxpitch.balls import BALLS
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import default_motion
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import OptimizeConfig
+    from jaxpitch.sweep import run_sweep
+
+    cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=4),
+                         inner=bfgs.BFGSSettings(max_iter=6, gtol=0.0, gtol_value=1e-6), max_outer=2)
+    arm, motion = default_arm(), default_motion()
+    balls = {n: BALLS[n] for n in spec["balls"]}
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(line):
+        if line.startswith("outer 1/"):
+            raise Stop(line)
+
+    def save(label, res):
+        if par.is_main:
+            np.savez(f"{spec['out']}/{label}.npz", names=np.asarray(res["names"]),
+                     **{k: v for k, v in res.items() if k != "names"})
+
+    for label, devices, out_dir in spec["runs"]:
+        save(label, run_sweep(arm, motion, balls, cfg, progress=None, devices=devices, out_dir=out_dir))
+    if spec.get("resume"):  # interrupted on one layout, resumed on another (the checkpoint is the gathered state)
+        first, then, out_dir = spec["resume"]
+        try:
+            run_sweep(arm, motion, balls, cfg, progress=stop_after_first, devices=first, out_dir=out_dir)
+        except Stop:
+            pass
+        save("resumed", run_sweep(arm, motion, balls, cfg, progress=None, devices=then, out_dir=out_dir, resume=True))
+    print(json.dumps({"process": par.process, "processes": par.processes, "devices": par.devices,
+                      "local": [str(d) for d in jax.local_devices()], "all": len(jax.devices())}))
+''')
+
+
+def _env():
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1",
+            "XLA_FLAGS": f"{flags} --xla_backend_optimization_level=0".strip()}
+
+
+def _worker(tmp_path, spec):
+    script = tmp_path / "worker.py"
+    script.write_text(WORKER)
+    return [sys.executable, str(script), json.dumps({"balls": list(BALLS), "out": str(tmp_path), **spec})]
+
+
+def _load(path):
+    with np.load(path) as f:
+        return {k: f[k] for k in f.files}
+
+
+def assert_same(got, ref, what):
+    assert list(got["names"]) == list(ref["names"]) == list(BALLS), what
+    for k, r in ref.items():
+        g = got[k]
+        assert g.shape == r.shape, (what, k)
+        if r.dtype.kind == "f":
+            both_nan = np.isnan(g) & np.isnan(r)
+            err = np.where(both_nan, 0.0, np.abs(g - r) / np.maximum(1.0, np.abs(r)))
+            assert np.all(err <= TOL), f"{what}: {k} differs by {np.nanmax(err):.3g} (relative) from one device"
+        else:
+            np.testing.assert_array_equal(g, r, err_msg=f"{what}: {k}")
+
+
+@pytest.fixture(scope="module")
+def two_devices(tmp_path_factory):
+    """One process with 2 CPU devices: the one-device program (reference), the balls over 2 devices, and a run
+    interrupted on 2 devices and resumed on one."""
+    tmp = tmp_path_factory.mktemp("two_devices")
+    spec = {"parallel": {"devices": 2, "processes": None, "coordinator": None, "process_id": None},
+            "runs": [["one", None, None], ["two", 2, None]], "resume": [2, None, str(tmp)]}
+    p = subprocess.run(_worker(tmp, spec), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    info = json.loads(p.stdout.strip().splitlines()[-1])
+    return tmp, info
+
+
+def test_two_cpu_devices_equal_one_device(two_devices):
+    tmp, info = two_devices
+    assert info["devices"] == 2 and len(info["local"]) == 2  # setup_parallel made 2 CPU devices
+    ref = _load(tmp / "one.npz")
+    assert set(ref["status"].tolist()) != {-1} and np.all(ref["iterations"] > 0)  # the runs did work
+    assert not np.allclose(ref["q"][0], ref["q"][2])  # the balls really differ (a wrong gather would show)
+    assert_same(_load(tmp / "two.npz"), ref, "3 balls over 2 devices")
+
+
+def test_a_checkpoint_resumes_on_another_device_count(two_devices):
+    tmp, _ = two_devices
+    assert_same(_load(tmp / "resumed.npz"), _load(tmp / "one.npz"), "interrupted on 2 devices, resumed on 1")
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_equal_one_device(two_devices, tmp_path):
+    """2 processes on localhost (1 CPU device each): process 0's gathered result equals the one-device run."""
+    ref_dir, _ = two_devices
+    coordinator = f"localhost:{_free_port()}"
+    procs = []
+    for k in (0, 1):
+        spec = {"parallel": {"devices": 1, "processes": 2, "coordinator": coordinator, "process_id": k},
+                "runs": [["multi", 1, str(tmp_path)]]}
+        procs.append(subprocess.Popen(_worker(tmp_path, spec), cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True))
+    outs = []
+    try:
+        for p in procs:
+            outs.append(p.communicate(timeout=300))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-3000:]
+    infos = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+    assert [(i["process"], i["processes"], len(i["local"]), i["all"]) for i in infos] == [(0, 2, 1, 2), (1, 2, 1, 2)]
+    assert_same(_load(tmp_path / "multi.npz"), _load(ref_dir / "one.npz"), "3 balls over 2 processes")
+    # process 0 alone wrote: the checkpoint (the gathered state of all 3 balls) and nothing else of the others'
+    with np.load(tmp_path / "checkpoint.npz") as f:
+        assert f["q"].shape[0] == len(BALLS)
+    assert sorted(os.listdir(tmp_path)) == ["checkpoint.npz", "multi.npz", "worker.py"]
+
+
+# ------------------------------------------------------------------------------ the CLI's options
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "experiments.sweep_balls", *map(str, args)], cwd=ROOT,
+                          env={**os.environ, "PYTHONUNBUFFERED": "1"}, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--devices", "0"], "--devices: expected a positive integer or 'all', got 0"),
+    (["--devices", "two"], "--devices: expected a positive integer or 'all'"),
+    (["--processes", "2", "--process-id", "0"], "--processes 2: needs --coordinator HOST:PORT"),
+    (["--processes", "2", "--coordinator", "localhost:1234"], "--processes 2: needs --process-id K"),
+    (["--coordinator", "localhost:1234"], "--coordinator: only applies to a run of several processes"),
+    (["--processes", "2", "--coordinator", "nowhere", "--process-id", "0"], "--coordinator: expected HOST:PORT"),
+    (["--processes", "2", "--coordinator", "localhost:1", "--process-id", "2"], "--process-id: expected 0 .. 1"),
+])
+def test_bad_parallel_options_are_one_line_errors(tmp_path, capsys, monkeypatch, args, needle):
+    """In-process through the job's main (these fail before JAX starts): one line, exit status 2."""
+    import warnings
+
+    from jaxpitch.jobs import sweep_balls
+
+    monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # main() installs a one-line printer
+    monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)
+    try:
+        rc = sweep_balls.main([*args, "--out", str(tmp_path / "out"), "--no-compile-cache"])
+    except SystemExit as e:  # argparse's errors
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and err.startswith("sweep_balls: error: ") and needle in err, err
+
+
+def test_more_devices_than_cores_is_a_one_line_error(tmp_path):
+    """Through the real CLI in a fresh process (the device count is set before JAX starts)."""
+    from jaxpitch.jobs.cli import cpu_cores
+
+    n = cpu_cores() + 1
+    p = _cli("--devices", n, "--balls", "golf", "--quick", "--no-animation", "--out", tmp_path / "out",
+             "--no-compile-cache")
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"sweep_balls: error: --devices {n}: only "), p.stderr
+    assert "device(s) available" in lines[0] and "Traceback" not in p.stderr
+    assert not (tmp_path / "out").exists()  # nothing was made
