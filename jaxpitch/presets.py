@@ -295,3 +295,19 @@ JOINT_RANGES_DEG = (
 )
 #: The static external-rotation limit that the layback exceeds (AAOS) [deg].
 STATIC_EXTERNAL_ROTATION_LIMIT = 90.0
+
+# --------------------------------------------------------------------------
+# Ball map (issue 16; jaxpitch/ballmap.py, python -m experiments.ball_map): default grid
+# --------------------------------------------------------------------------
+#: Mass range of the map's grid [kg]: Table 2 spans 0.0459 (golf) to 0.625 kg (basketball);
+#: the grid goes a little beyond both ends (issue 16: 0.04-0.7 kg).
+BALL_MAP_MASS_RANGE = (0.04, 0.7)
+#: Grip-radius range of the map's grid [m]: Table 2 spans 0.0211 (golf) to 0.1218 m (basketball)
+#: (issue 16: 0.02-0.12 m).
+BALL_MAP_RADIUS_RANGE = (0.02, 0.12)
+#: Points per axis of the default grid, log-spaced (8 x 8 = 64 balls per initial motion).
+BALL_MAP_GRID_POINTS = 8
+#: Default initial motions of the map: jaxpitch's default fastball and OBP pitch 1031_3
+#: (../shared/data/obp; skipped with a warning where absent).
+BALL_MAP_INITIAL_MOTIONS = ("default", "1031_3")
+# ---------------------------------------------------------------- end of the ball map's block

@@ -175,3 +175,17 @@ def test_every_robustness_csv_column_is_documented():
 
     csv_text, _ = _tables([], [], {}, {})
     assert _undocumented(csv_text.splitlines()[0].split(","), _section("robustness")) == []
+
+
+def test_every_ball_map_column_is_documented():
+    from jaxpitch import ballmap
+
+    cols = [c for c in ballmap.CSV_COLUMNS if c not in ballmap.analysis.TABLE3_KEYS]  # Table 3's keys: its section
+    assert _undocumented(cols, _section("ball map")) == []
+    rows = [dict(motion="default", mass_index=0, radius_index=j, converged=True, status="converged",
+                 release_margin_mps=m) for j, m in enumerate((-1.0, 1.0))]
+    table = ballmap.boundary_table([0.1], [0.03, 0.05], {"default": rows, "default_initial": rows})
+    keys = ballmap.boundary_csv(table).splitlines()[0].split(",")
+    generic = {re.sub(r"_default(_initial)?(?=_|$)", "_<label>", k) for k in keys}  # per map -> <label>
+    assert "r_boundary_<label>_m" in generic and "spread_m" in generic
+    assert _undocumented(generic, _section("ball map")) == []
