@@ -1,6 +1,6 @@
 """The benchmark harness: every benchmark in one run, written to results/latest.{json,md}.
 
-    python -m benchmarks [--tiny] [--out DIR] [--only dynamics,objective,optimizer,scaling,peers]
+    python -m benchmarks [--tiny] [--out DIR] [--only dynamics,objective,optimizer,scaling,peers,memory,casadi]
 
 Sections (all float64 on the default device, after warm-up; each figure is the
 median, min and max over repeats, with the first call's trace + compile time
@@ -18,6 +18,14 @@ reported apart as ``compile_s``):
    time per step and per ball, a linear fit of time vs steps.
 5. peers:     Pinocchio RNEA (+ derivatives), MuJoCo mj_inverse, SciPy BFGS
    and optax L-BFGS to our BFGS's value, SciPy BFGS doing the whole sweep.
+6. memory:    XLA's memory analysis of the value + gradient program at each
+   step count of section 4 (reverse-mode residuals: bytes per step), and the
+   peak RSS of a separate process running 64 stacked balls' value + gradient.
+   Every section also records this process's peak / current RSS and, where the
+   backend reports them, the device's memory stats.
+7. casadi:    the same objective rebuilt in CasADi (bench_casadi.py), checked
+   equal to ours, its value + gradient time, and IPOPT (exact Hessian and
+   L-BFGS) timed to our converged value, construction included.
 
 The goals are printed with the measured ratio and MET / NOT MET; they are
 reported, never asserted. ``--tiny`` is a seconds-long smoke configuration
@@ -32,7 +40,13 @@ import argparse
 import os
 import sys
 
-SECTIONS = ("dynamics", "objective", "optimizer", "scaling", "peers")
+SECTIONS = ("dynamics", "objective", "optimizer", "scaling", "peers", "memory", "casadi")
+#: The order the sections run in (the report keeps SECTIONS' order): scaling and memory right after
+#: objective, so they reuse the programs section 2 compiled (memory those of scaling); casadi after the
+#: optimizer (it needs our BFGS's values); the optimizer's sweep, which clears JAX's caches so that each
+#: repeat includes its compilation, runs after every section ("sweep", part of the optimizer section),
+#: so no section compiles again what an earlier one had compiled.
+RUN_ORDER = ("dynamics", "objective", "scaling", "memory", "optimizer", "peers", "casadi", "sweep")
 TINY_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 
 
@@ -84,9 +98,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from jax import monitoring  # noqa: E402
 
-from benchmarks import bench_dynamics, bench_peers  # noqa: E402
+from benchmarks import bench_casadi, bench_dynamics, bench_peers  # noqa: E402
 from benchmarks import bench_scaling as bs  # noqa: E402
-from benchmarks.timing import machine, measure, stats_of  # noqa: E402
+from benchmarks.timing import compiled_memory, machine, measure, memory_fields, peak_rss_of, stats_of  # noqa: E402
 from jaxpitch import bfgs  # noqa: E402
 from jaxpitch.balls import BALLS  # noqa: E402
 from jaxpitch.model import default_arm  # noqa: E402
@@ -135,6 +149,14 @@ class Config:
     peer_repeats: int = 20
     opt_repeats: int = 3
     scipy_sweep: bool = True
+    memory_balls: int = 64  # the stacked balls of the separate process (the 64-ball map's peak RSS)
+    casadi_repeats: int = 20
+    casadi_max_iter: int = 20000  # IPOPT's iteration limit (L-BFGS needs more than our 3000; the wall limits bind)
+    casadi_codegen: bool = True  # also CasADi's C code generation (gcc) for value + gradient and L-BFGS
+    casadi_batch: bool = True  # IPOPT also on every ball (sequentially), not only the first
+    casadi_max_wall_s: float = 150.0  # IPOPT's wall-time limit, 1 ball (the exact Hessian: ~1-3 s per iteration here)
+    casadi_batch_wall_s: float = 60.0  # the same per ball of the batch (L-BFGS only; the exact batch needs ball 1 reached)
+    memory_overlap: bool = False  # start the batch-memory process at the beginning, concurrently (tiny: its time is moot)
 
 
 FULL = Config()
@@ -143,7 +165,8 @@ TINY = Config(
     optimize=OptimizeConfig(objective=ObjectiveSettings(n_basis=6),
                             inner=bfgs.BFGSSettings(max_iter=3, gtol=0.0, gtol_rel=1e-5, ftol=1e-10), max_outer=1),
     bfgs_repeats=1, bfgs_batch_repeats=1, sweep_repeats=1, scaling_steps=(21, 41), scaling_batches=(1, 2),
-    scaling_repeats=2, peer_repeats=2, opt_repeats=1,
+    scaling_repeats=2, peer_repeats=2, opt_repeats=1, memory_balls=2, casadi_repeats=2, casadi_max_iter=3,
+    casadi_codegen=False, casadi_batch=False, memory_overlap=True,
 )
 
 
@@ -158,6 +181,9 @@ class Context:
         self._args = None
         self.our_bfgs_1 = None  # (scaled value, run_s) of our BFGS on one ball
         self.sweep = None
+        self.ours_to_convergence = None  # for casadi: E(0) and E*/E(0) per ball, times to E* with compile
+        self.optimizer_figures = None
+        self.batch_process = None  # the memory section's subprocess, when started early (tiny: overlapped)
 
     @property
     def args(self):
@@ -222,7 +248,19 @@ def section_optimizer(ctx: Context) -> dict:
         "scaled_values": dict(zip(ctx.names, map(float, rb.value)))}
     figs[f"bfgs_iteration_{b}_balls_vmapped"] = {**_per(stb, itb),
                                                  "note": "run time to convergence / iterations of the slowest member"}
+    ctx.ours_to_convergence = {"e0": e0, "scaled": [float(v) for v in rb.value], "time_1": st1["compile_s"],
+                               "time_batch": stb["compile_s"], "scaled_1": float(r1.value)}
 
+    ctx.optimizer_figures = figs
+    return {"title": "Our BFGS and the full sweep", "figures": figs,
+            "derived": {f"bfgs_iteration_cost_ratio_{b}_vs_1": figs[f"bfgs_iteration_{b}_balls_vmapped"]["median_s"]
+                        / figs["bfgs_iteration_1_ball"]["median_s"]}}
+
+
+def section_sweep(ctx: Context) -> dict:
+    """The optimizer section's full sweep (run after every other section; its figures join section 3's)."""
+    cfg = ctx.cfg
+    figs = {}
     # The full sweep to true convergence (every ball's status is reported). The
     # compiled outer step is cached across calls, so each repeat clears JAX's
     # caches first: every repeat includes its compilation; JAX's own compile
@@ -248,9 +286,7 @@ def section_optimizer(ctx: Context) -> dict:
                              "note": "JAX trace + lowering + XLA compile events during run_sweep (jax.monitoring)"}
     figs["sweep_run_excluding_compile"] = stats_of(runs)
     ctx.sweep = figs
-    return {"title": "Our BFGS and the full sweep", "figures": figs,
-            "derived": {f"bfgs_iteration_cost_ratio_{b}_vs_1": figs[f"bfgs_iteration_{b}_balls_vmapped"]["median_s"]
-                        / figs["bfgs_iteration_1_ball"]["median_s"]}}
+    return {"figures": figs}
 
 
 # --------------------------------------------------------------------------
@@ -300,18 +336,145 @@ def section_peers(ctx: Context) -> dict:
     if c.scipy_sweep:
         try:
             r = bench_peers.scipy_sweep(ctx.motion, ctx.names, c.optimize)
-            fig = {**stats_of([r["total_s"]]), **r}
-            if ctx.sweep is not None:
-                ours = ctx.sweep["sweep_total_including_compile"]["values"]
-                fig["values_rel_diff_vs_ours"] = {n: (r["values"][n] - ours[n]) / abs(ours[n]) for n in ctx.names}
-            figs["scipy_bfgs_sweep"] = fig
+            figs["scipy_bfgs_sweep"] = {**stats_of([r["total_s"]]), **r}  # vs ours: _compare_sweeps
         except ImportError as e:
             figs["scipy_bfgs_sweep"] = {"skipped": f"skipped: scipy not importable ({e})"}
     return {"title": "Peers: Pinocchio, MuJoCo, SciPy BFGS, optax L-BFGS", "figures": figs, "derived": {}}
 
 
+def _bytes_fit(steps, nbytes) -> dict:
+    """Least-squares bytes = a + b steps, R^2 and log-log slope."""
+    x, y = np.asarray(steps, float), np.asarray(nbytes, float)
+    b, a = np.polyfit(x, y, 1)
+    pred = a + b * x
+    ss_res, ss_tot = float(np.sum((y - pred) ** 2)), float(np.sum((y - y.mean()) ** 2))
+    return dict(intercept_bytes=float(a), bytes_per_step=float(b), r2=1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0,
+                loglog_slope=float(np.polyfit(np.log(x), np.log(y), 1)[0]),
+                max_rel_residual=float(np.max(np.abs(y - pred) / y)))
+
+
+_BATCH_PROCESS = """
+import time
+import jax
+jax.config.update("jax_enable_x64", True)
+from jaxpitch.jobs.compile_flags import prefer_fast_compile
+prefer_fast_compile()
+import jax.numpy as jnp
+from benchmarks import bench_scaling as bs
+from benchmarks.timing import compiled_memory, peak_rss_mb
+from jaxpitch.balls import BALLS
+from jaxpitch.model import default_arm
+from jaxpitch.objective import ObjectiveSettings, make_args
+motion, settings = bs.motion_with_steps({steps}), ObjectiveSettings(n_basis={n_basis})
+# unit weights: the memory does not depend on them, and the paper's rule would compile one more program
+args = [make_args(default_arm(), motion, BALLS[n], settings, weights=jnp.ones(5))
+        for n in bs.BALL_NAMES[:min({balls}, len(bs.BALL_NAMES))]]
+rss_setup = peak_rss_mb()
+ys, stacked = bs.batch_inputs(args, {balls})
+t0 = time.perf_counter()
+jax.block_until_ready(bs.value_and_grad_batch(ys, stacked))
+first = time.perf_counter() - t0
+for _ in range(3):
+    jax.block_until_ready(bs.value_and_grad_batch(ys, stacked))
+_RESULT = dict(balls={balls}, steps=int(stacked.t.shape[1]), peak_rss_after_setup_mb=rss_setup, first_call_s=first,
+               **compiled_memory(bs.value_and_grad_batch, ys, stacked))
+"""
+
+
+def _batch_code(ctx: Context) -> str:
+    return _BATCH_PROCESS.format(balls=ctx.cfg.memory_balls, steps=int(ctx.motion.t.shape[0]),
+                                 n_basis=ctx.settings.n_basis)
+
+
+def _start_batch_process(ctx: Context):
+    """Start the batch process now (Popen, its own peak RSS); collect it with _finish_batch_process."""
+    import threading
+
+    box = {}
+    th = threading.Thread(target=lambda: box.update(r=_run_catching(_batch_code(ctx))), daemon=True)
+    th.start()
+    return th, box
+
+
+def _run_catching(code):
+    try:
+        return peak_rss_of(code)
+    except Exception as e:  # noqa: BLE001  (re-raised in the memory section)
+        return e
+
+
+def _finish_batch_process(handle):
+    th, box = handle
+    th.join()
+    r = box["r"]
+    if isinstance(r, Exception):
+        raise r
+    return r
+
+
+def section_memory(ctx: Context) -> dict:
+    """Reverse-mode memory of value + gradient vs steps (XLA's analysis), and a B-ball process's peak RSS."""
+    c = ctx.cfg
+    figs, temps = {}, []
+    for n in c.scaling_steps:  # the programs section 4 compiled: lower().compile() hits JAX's cache
+        (a,) = bs.setup_args(["baseball"], bs.motion_with_steps(n), ctx.settings)
+        mem = compiled_memory(bs.value_and_grad_1, bs.sample_y(a), a)
+        figs[f"value_and_grad_{n}_steps_memory"] = {**mem, "steps": int(n),
+                                                    "temp_bytes_per_step": mem["temp_bytes"] / n}
+        temps.append(mem["temp_bytes"])
+    b = c.memory_balls
+    steps = int(ctx.motion.t.shape[0])
+    if ctx.batch_process is not None:  # started at the beginning of the run (tiny: overlapped with the sections)
+        r = _finish_batch_process(ctx.batch_process)
+        overlap = "; ran concurrently with the other sections (its wall time means nothing)"
+    else:
+        r = peak_rss_of(_batch_code(ctx))
+        overlap = ""
+    figs[f"value_and_grad_{b}_balls_process"] = {
+        **r, "note": f"a separate Python process: {b} stacked balls' value + gradient vmapped ({steps} steps), "
+                     f"compiled and run 4 times; peak RSS = its getrusage high-water mark{overlap}"}
+    derived = {"temp_vs_steps_fit": _bytes_fit(c.scaling_steps, temps) if len(temps) >= 2 else {},
+               f"peak_rss_mb_{b}_balls": r["peak_rss_mb"]}
+    return {"title": "Memory: reverse-mode residuals vs steps, peak RSS of a batch process", "figures": figs,
+            "derived": derived}
+
+
+def section_casadi(ctx: Context) -> dict:
+    c = ctx.cfg
+    if ctx.ours_to_convergence is None:  # section 3 not run: our values and times are still needed
+        section_optimizer_bfgs_only(ctx)
+    figs, derived = bench_casadi.run(ctx.args, ctx.names, ctx.ours_to_convergence, vg_jax=bs.value_and_grad_1,
+                                     repeats=c.casadi_repeats, max_iter=c.casadi_max_iter, jit=c.casadi_codegen,
+                                     batch=c.casadi_batch, max_wall_s=c.casadi_max_wall_s,
+                                     batch_wall_s=c.casadi_batch_wall_s, log=print)
+    return {"title": "Peer: the objective in CasADi, IPOPT to our converged value", "figures": figs,
+            "derived": derived}
+
+
+def section_optimizer_bfgs_only(ctx: Context):
+    """Our BFGS to convergence, 1 ball and all balls, compile included (for casadi when section 3 is not run)."""
+    settings = ctx.cfg.optimize.inner
+    args = ctx.args
+    y0 = jnp.zeros(n_params(args[0]))
+    e0 = [float(bs.value_and_grad_1(y0, a)[0]) for a in args]
+    st1, r1 = measure_out(functools.partial(minimize_1, settings=settings), args[0], e0[0], repeats=1)
+    stb, rb = measure_out(functools.partial(minimize_batch, settings=settings), bs.stack_args(args), jnp.asarray(e0),
+                          repeats=1)
+    ctx.ours_to_convergence = {"e0": e0, "scaled": [float(v) for v in rb.value], "time_1": st1["compile_s"],
+                               "time_batch": stb["compile_s"], "scaled_1": float(r1.value)}
+
+
+def _compare_sweeps(sections: dict):
+    """SciPy's sweep values relative to ours (peers' figure), once both sweeps have run."""
+    ours = sections.get("optimizer", {}).get("figures", {}).get("sweep_total_including_compile", {}).get("values")
+    sp = sections.get("peers", {}).get("figures", {}).get("scipy_bfgs_sweep", {})
+    if ours and "values" in sp:
+        sp["values_rel_diff_vs_ours"] = {n: (sp["values"][n] - ours[n]) / abs(ours[n]) for n in ours}
+
+
 RUNNERS = {"dynamics": section_dynamics, "objective": section_objective, "optimizer": section_optimizer,
-           "scaling": section_scaling, "peers": section_peers}
+           "scaling": section_scaling, "peers": section_peers, "memory": section_memory, "casadi": section_casadi,
+           "sweep": section_sweep}
 
 
 # --------------------------------------------------------------------------
@@ -375,6 +538,46 @@ def goals(sections: dict, cfg: Config) -> list[dict]:
                              f"intercept {1e3 * fit['intercept_s']:.3f} ms, {1e6 * fit['slope_s']:.3f} us/step"))
     else:
         add("cost linear in time steps", None, 1.1, "<=")
+
+    # memory (section 6)
+    mem = sections.get("memory", {})
+    mfit = mem.get("derived", {}).get("temp_vs_steps_fit")
+    if mfit:
+        ok = mfit["loglog_slope"] <= 1.1 and mfit["r2"] >= 0.99
+        out.append(dict(goal="reverse-mode memory (XLA temp buffers of value + gradient) linear in steps: log-log slope "
+                             "<= 1.1 and affine-fit R^2 >= 0.99",
+                        measured=mfit["loglog_slope"], target=1.1, ratio=mfit["loglog_slope"] / 1.1, met=bool(ok),
+                        unit="", note=f"R^2 {mfit['r2']:.6f}, {mfit['bytes_per_step'] / 1024:.1f} KiB/step, "
+                                      f"intercept {mfit['intercept_bytes'] / 2**20:.2f} MiB"))
+    else:
+        add("reverse-mode memory linear in steps", None, 1.1, "<=")
+    b = cfg.memory_balls
+    add(f"peak RSS of a process running {b} stacked balls' value + gradient <= 2 GB",
+        _fig(sections, "memory", f"value_and_grad_{b}_balls_process", "peak_rss_mb"), 2048.0, "<=", "MiB")
+
+    # casadi (section 7)
+    cf = sections.get("casadi", {}).get("figures", {})
+    eq = cf.get("casadi_value_and_grad_1_ball", {})
+    add("the CasADi objective equals ours at random y: max relative difference of E <= 1e-9",
+        eq.get("max_rel_err_E"), 1e-9, "<=", "", note=eq.get("skipped", ""))
+    for label, n in (("1_ball", 1), (f"{cfg.n_balls}_balls", cfg.n_balls)):
+        figs = {h: cf.get(f"ipopt_{h}_{label}", {}) for h in ("exact", "lbfgs")}
+        got = {h: f for h, f in figs.items() if "skipped" not in f and f.get("ratio_vs_ours") is not None}
+        goal = (f"ours >= 5 x faster than IPOPT to our converged E (within 1e-6), {n} ball{'s' if n > 1 else ''}, "
+                "compile included on both sides: t_ipopt / t_ours (the faster of exact Hessian and L-BFGS)")
+        if not got:
+            skips = [f["skipped"] for f in figs.values() if "skipped" in f]
+            add(goal, None, 5.0, ">=", "x", note=skips[0] if skips else "")
+            continue
+        reached = {h: f for h, f in got.items() if f["reached"]}
+        pool = reached or got
+        best = min(pool, key=lambda h: pool[h]["ratio_vs_ours"])
+        parts = [f"{h}: {f['ratio_vs_ours']:.3g} x ({'reached' if f['reached'] else 'never reached E*: time to its stop'}"
+                 f", {_time(f['median_s'])} vs ours {_time(f['our_time_incl_compile_s'])})" for h, f in got.items()]
+        parts += [f"{h}: {f['skipped']}" for h, f in figs.items() if "skipped" in f]
+        if not reached:
+            parts.append("no variant reached E*: the ratio is a lower bound")
+        add(goal, pool[best]["ratio_vs_ours"], 5.0, ">=", "x", note="; ".join(parts))
     return out
 
 
@@ -423,7 +626,8 @@ def _time(x):
 def _extra(f: dict) -> str:
     keys = ("steps", "balls", "iterations", "iterations_max", "evaluations", "status", "hlo_lines", "per_step_s",
             "per_ball_s", "reached", "measures", "final_value", "our_value", "iterations_to_reach", "total_s",
-            "max_rel_err_vs_jaxpitch", "agrees", "converged", "evaluations_per_iteration", "note")
+            "max_rel_err_vs_jaxpitch", "agrees", "converged", "evaluations_per_iteration", "max_rel_err_E",
+            "max_rel_err_grad", "hessian", "codegen", "our_time_incl_compile_s", "ratio_vs_ours", "note")
     parts = []
     for k in keys:
         if k not in f:
@@ -438,6 +642,18 @@ def _extra(f: dict) -> str:
         elif isinstance(v, list):
             v = "/".join(map(str, v))
         parts.append(f"{k}: {v}")
+    return "; ".join(parts)
+
+
+def _mem_extra(f: dict) -> str:
+    parts = []
+    for k, v in f.items():
+        if k.endswith("_bytes") or k == "temp_bytes_per_step":
+            parts.append(f"{k}: {v / 2**20:.3f} MiB" if v >= 2**20 else f"{k}: {v / 1024:.1f} KiB")
+        elif k.endswith("_mb"):
+            parts.append(f"{k}: {v:.0f} MiB")
+        elif k in ("steps", "balls", "note") or k.endswith("_s"):
+            parts.append(f"{k}: {v:.3g}" if isinstance(v, float) else f"{k}: {v}")
     return "; ".join(parts)
 
 
@@ -465,11 +681,19 @@ def markdown(report: dict) -> str:
             if "skipped" in f:
                 lines.append(f"| {name} | {f['skipped']} | | | | | |")
                 continue
+            if "median_s" not in f:  # a memory figure: bytes, no times
+                lines.append(f"| {name} | | | | | | {_mem_extra(f)} |")
+                continue
             comp = f"{f['compile_s']:.2f} s" if f.get("compile_s") is not None else ""
             lines.append(f"| {name} | {_time(f['median_s'])} | {_time(f['min_s'])} | {_time(f['max_s'])} | "
                          f"{f['repeats']} | {comp} | {_extra(f)} |")
         if s.get("derived"):
             lines += ["", "Derived: " + json.dumps(s["derived"], sort_keys=True)]
+        if s.get("memory"):
+            mm = s["memory"]
+            lines += ["", f"Memory (this process): peak RSS {mm['peak_rss_mb']:.0f} MiB after the section "
+                          f"(+{mm['peak_rss_grew_mb']:.0f} MiB), RSS {mm['rss_before_mb'] or 0:.0f} -> "
+                          f"{mm['rss_after_mb'] or 0:.0f} MiB; device: {mm['device_memory']}"]
         lines.append("")
     lines += ["## Goals (reported, not asserted)", "", "| goal | measured | target | ratio | result | note |",
               "|---|---|---|---|---|---|"]
@@ -503,10 +727,29 @@ def run(cfg: Config, only=SECTIONS, out_dir=None, log=print) -> dict:
               "machine": machine(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
               "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS", ""), "git": _git_state(),
               "started": datetime.datetime.now().isoformat(timespec="seconds"), "sections": {}}
-    for sec in SECTIONS:
-        if sec not in only:
+    if "memory" in only and cfg.memory_overlap:
+        ctx.batch_process = _start_batch_process(ctx)
+    for sec in RUN_ORDER:
+        if (sec if sec != "sweep" else "optimizer") not in only:
+            continue
+        if sec == "sweep":
+            if "error" in report["sections"].get("optimizer", {}):
+                continue
+            t0 = time.perf_counter()
+            log("[benchmarks] optimizer: the full sweep ...")
+            try:
+                sw = RUNNERS[sec](ctx)
+                report["sections"]["optimizer"]["figures"].update(sw["figures"])
+            except Exception as e:  # as for a section: the error goes into the optimizer section
+                report["sections"]["optimizer"].update(error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+                log(traceback.format_exc())
+            dt_sweep = time.perf_counter() - t0
+            report["sections"]["optimizer"]["wall_s"] += dt_sweep
+            report["sections"]["optimizer"]["memory"]["peak_rss_mb_after_sweep"] = memory_fields()["peak_rss_mb"]
+            log(f"[benchmarks] optimizer: the full sweep done in {dt_sweep:.1f} s")
             continue
         t0 = time.perf_counter()
+        mem0 = memory_fields()
         log(f"[benchmarks] {sec} ...")
         try:
             report["sections"][sec] = RUNNERS[sec](ctx)
@@ -515,7 +758,14 @@ def run(cfg: Config, only=SECTIONS, out_dir=None, log=print) -> dict:
                                        "traceback": traceback.format_exc(), "figures": {}}
             log(traceback.format_exc())
         report["sections"][sec]["wall_s"] = time.perf_counter() - t0
-        log(f"[benchmarks] {sec} done in {report['sections'][sec]['wall_s']:.1f} s")
+        mem1 = memory_fields()
+        report["sections"][sec]["memory"] = {  # this process: RSS before / after, high-water mark after
+            "rss_before_mb": mem0["rss_mb"], "rss_after_mb": mem1["rss_mb"], "peak_rss_mb": mem1["peak_rss_mb"],
+            "peak_rss_grew_mb": mem1["peak_rss_mb"] - mem0["peak_rss_mb"], "device_memory": mem1["device_memory"]}
+        log(f"[benchmarks] {sec} done in {report['sections'][sec]['wall_s']:.1f} s "
+            f"(peak RSS {mem1['peak_rss_mb']:.0f} MiB)")
+    report["sections"] = {k: report["sections"][k] for k in SECTIONS if k in report["sections"]}
+    _compare_sweeps(report["sections"])
     report["goals"] = goals(report["sections"], cfg)
     report["wall_s"] = time.perf_counter() - t_start
     report = _clean(report)

@@ -360,7 +360,8 @@ def scipy_sweep(motion: Motion, names, config: OptimizeConfig = OptimizeConfig()
                 last.update(x=np.array(y), f=float(v) / e0, g=np.asarray(g) / e0)
                 return last["f"], last["g"]
 
-            def stationary(intermediate_result, last=last):
+            def stationary(intermediate_result):  # SciPy passes its OptimizeResult only to a callback whose sole
+                # parameter has this name (a second parameter, even with a default, made it pass the bare x)
                 # our relative-gradient test (BFGSSettings.gtol_value): SciPy has none, so stop it here
                 if inner.gtol_value > 0 and np.array_equal(last.get("x"), intermediate_result.x) and \
                         np.max(np.abs(last["g"])) <= inner.gtol_value * abs(last["f"]):

@@ -2,10 +2,10 @@
 
 Only the structure is checked: every section present, every figure with a
 finite median / min / max (or a "skipped: reason"), goals with a verdict, the
-files written atomically. Times are never asserted (they are the benchmark's
-output, not a property of the code). The tiny run takes about a minute on 2
-cores, most of it XLA compilation (it runs with XLA's backend optimisation
-level 0 to keep that short).
+files written atomically. Times and memory sizes are never asserted (they are
+the benchmark's output, not a property of the code). The tiny run takes about
+40 s on 2 cores, most of it XLA compilation (it runs with XLA's backend
+optimisation level 0 to keep that short).
 """
 
 from __future__ import annotations
@@ -36,7 +36,12 @@ EXPECTED = {
     "peers": {"pinocchio_rnea_loop", "pinocchio_rnea_derivatives_loop", "pinocchio_rnea_plus_derivatives_loop",
               "pinocchio_rnea_batched_cpp", "mujoco_inverse_loop", "scipy_bfgs_1_ball", "optax_lbfgs_1_ball",
               "scipy_bfgs_sweep"},
+    "memory": {"value_and_grad_21_steps_memory", "value_and_grad_41_steps_memory", "value_and_grad_2_balls_process"},
+    "casadi": {"casadi_value_and_grad_1_ball", "casadi_value_and_grad_1_ball_codegen", "ipopt_exact_1_ball",
+               "ipopt_lbfgs_1_ball", "ipopt_exact_2_balls", "ipopt_lbfgs_2_balls"},
 }
+#: Goals: 6 of speed, 2 of memory, 3 of the CasADi peer.
+N_GOALS = 11
 
 
 def _finite(x):
@@ -73,9 +78,15 @@ def test_schema_and_finite_figures(tiny_report):
         s = report["sections"][sec]
         assert "error" not in s, f"{sec}: {s.get('error')}\n{s.get('traceback')}"
         assert set(s["figures"]) == names, sec
+        mem = s["memory"]  # every section: this process's RSS high-water mark (device stats where available)
+        assert _finite(mem["peak_rss_mb"]) and mem["peak_rss_mb"] > 0 and mem["peak_rss_grew_mb"] >= 0, (sec, mem)
         for name, f in s["figures"].items():
             if "skipped" in f:
                 assert f["skipped"].startswith("skipped: ") and len(f["skipped"]) > len("skipped: "), (sec, name)
+                continue
+            if sec == "memory":  # bytes, not times
+                keys = [k for k in f if k.endswith("_bytes") or k.endswith("_mb")]
+                assert keys and all(_finite(f[k]) and f[k] >= 0 for k in keys), (name, f)
                 continue
             for k in ("median_s", "min_s", "max_s"):
                 assert _finite(f[k]) and f[k] >= 0, (sec, name, k, f.get(k))
@@ -105,13 +116,40 @@ def test_peer_sanity_and_optimiser_values(tiny_report):
 def test_goals_reported(tiny_report):
     _, report, _ = tiny_report
     goals = report["goals"]
-    assert len(goals) == 6
+    assert len(goals) == N_GOALS
     for g in goals:
         assert g["goal"] and _finite(g["target"]), g
         if g["met"] is None:  # only a goal whose peer is not installed (an optional extra) goes unmeasured
             assert g["note"].startswith("skipped: ") and g["measured"] is None, g
         else:  # every section ran, so every other goal is measured
             assert g["met"] in (True, False) and _finite(g["measured"]) and _finite(g["ratio"]), g
+
+
+def test_memory_figures(tiny_report):
+    """Residual bytes grow with the steps; the fit is of those figures; the batch process reports its own peak."""
+    _, report, _ = tiny_report
+    s = report["sections"]["memory"]
+    temp = {f["steps"]: f["temp_bytes"] for n, f in s["figures"].items() if n.endswith("_steps_memory")}
+    assert temp[41] > temp[21] > 0
+    fit = s["derived"]["temp_vs_steps_fit"]
+    assert fit["bytes_per_step"] == pytest.approx((temp[41] - temp[21]) / 20, rel=1e-9)
+    proc = s["figures"]["value_and_grad_2_balls_process"]
+    assert proc["balls"] == 2 and proc["peak_rss_mb"] >= proc["peak_rss_after_setup_mb"] > 0
+    assert proc["temp_bytes"] > 0
+
+
+def test_casadi_peer_section(tiny_report):
+    """The CasADi objective agrees with ours (checked in depth by tests/test_casadi_peer.py), or is skipped."""
+    _, report, _ = tiny_report
+    f = report["sections"]["casadi"]["figures"]
+    one = f["casadi_value_and_grad_1_ball"]
+    if "skipped" in one:
+        assert "casadi" in one["skipped"]
+        return
+    assert one["agrees"] is True and one["max_rel_err_E"] <= 1e-9, one
+    for h in ("exact", "lbfgs"):
+        g = f[f"ipopt_{h}_1_ball"]
+        assert isinstance(g["reached"], bool) and _finite(g["ratio_vs_ours"]) and g["hessian"] == h
 
 
 def test_linear_fit_matches_the_figures(tiny_report):
