@@ -169,20 +169,6 @@ def _spawn(args: list[str]) -> dict:
             return json.load(f)
 
 
-def _atomic_write(path: str, text: str) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _median_stats(values) -> dict:
     return {"median_s": statistics.median(values), "min_s": min(values), "max_s": max(values), "repeats": len(values)}
 
@@ -301,7 +287,10 @@ def main(argv=None) -> int:
     sections = tuple(s.strip() for s in a.only.split(",") if s.strip())
     report = run(tuple(a.devices), a.repeats, tuple(a.batches), a.obj_repeats, a.quick, sections)
     print(table(report))
-    _atomic_write(a.out, json.dumps(report, indent=1) + "\n")
+    from jaxpitch.files import atomic_write_text  # the project's atomic writer (imports no device)
+
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+    atomic_write_text(a.out, json.dumps(report, indent=1) + "\n")
     print(f"wrote {a.out} ({report['wall_s']:.1f} s)")
     return 0
 

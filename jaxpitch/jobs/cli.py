@@ -57,15 +57,20 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{_name(self.prog)}: error: {message} (see --help)\n")
 
 
-def nonnegative_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
+def _int_at_least(text: str, low: int, expected: str, note: str = "") -> int:
+    """``text`` as an integer >= ``low``, else argparse's error "<expected>, got <text>" (``note`` after a too-small value)."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0 (0: off), got {value}")
+        raise argparse.ArgumentTypeError(f"{expected}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{expected}{note}, got {value}")
     return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _int_at_least(text, 0, "expected an integer >= 0", " (0: off)")
 
 
 def add_logging_options(parser: argparse.ArgumentParser, *, progress_every: bool = False) -> None:
@@ -183,13 +188,7 @@ ALL_DEVICES = "all"
 
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+    return _int_at_least(text, 1, "expected a positive integer")
 
 
 def device_count_arg(text: str):
