@@ -150,6 +150,20 @@ def _spline_eval(c, u):
     return cw @ b, cw @ db, cw @ ddb
 
 
+def spline_at(t, series_t, time):
+    """The C2 spline of a sampled series at a continuous time: the one :func:`smooth_release` uses.
+
+    Args:
+      t: uniform sample times [s] (N,); series_t: samples, time last (..., N) (e.g. a velocity
+        [m/s] (3, N)); time: where [s] (), clipped to the samples' interior [t_1, t_{N-3}] as in
+        :func:`smooth_release`.
+    Returns:
+      the spline's value there (...,) (:func:`_quasi_interpolant`, de Boor 1978).
+    """
+    u = jnp.clip((time - t[0]) / (t[1] - t[0]), 1.0, t.shape[0] - 3.0)  # in samples
+    return _spline_eval(_quasi_interpolant(series_t), u)[0]
+
+
 def smooth_release(t, vel_t) -> SmoothRelease:
     """The paper's release rule in continuous time, continuously differentiable in the motion.
 

@@ -84,7 +84,7 @@ from jaxpitch.objective import (
     ARM_COORDINATES, ObjectiveSettings, arm_motion, make_args, motion_from_y, n_params, terms_of_arm,
 )
 from jaxpitch.optimize import REL_GRAD_TOL, check_inputs
-from jaxpitch.release import _quasi_interpolant, _spline_eval
+from jaxpitch.release import spline_at
 
 __all__ = [
     "MAX_CONDITION", "OUTPUT_NAMES", "OUTPUT_UNITS", "PARAMETER_NAMES", "PARAMETER_UNITS", "STATIONARY_SLACK",
@@ -227,9 +227,7 @@ def _energy_and_outputs(y, p, arm, ball, args):
     q = motion_from_y(y, args).q
     qd, _ = derivatives(q, args.t[1] - args.t[0])
     _, v_hand = jax.jvp(lambda qq: forward_kinematics(arm_p, qq).hand_end, (q,), (qd,))
-    t0, dt, n = args.t[0], args.t[1] - args.t[0], args.t.shape[0]
-    u = jnp.clip((tr.release_time - t0) / dt, 1.0, n - 3.0)  # t* in samples, as smooth_release evaluates its spline
-    vh = _spline_eval(_quasi_interpolant(v_hand.T), u)[0]
+    vh = spline_at(args.t, v_hand.T, tr.release_time)  # at t*, on smooth_release's spline
     margin = tr.release_speed - jnp.sqrt(jnp.sum(vh**2) + 1e-30)
     peak = jnp.max(jnp.abs(tr.tau[:, ARM]), axis=0)  # objective.Terms.peak_torque without its stop_gradient
     g = jnp.concatenate([jnp.stack([margin, tr.release_speed, tr.release_time, e]), peak])
