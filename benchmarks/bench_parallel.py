@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -99,7 +98,7 @@ def child_objective(devices: int, batches, repeats: int) -> dict:
     from jax.sharding import PartitionSpec as P
 
     from benchmarks import bench_scaling as bs
-    from benchmarks.timing import machine, measure
+    from benchmarks.timing import machine, measure, stats_of
 
     mesh = Mesh(jax.local_devices(), ("balls",))
     vg = jax.value_and_grad(bs._loss)
@@ -151,7 +150,7 @@ def child_objective(devices: int, batches, repeats: int) -> dict:
                 jax.block_until_ready(fn(*inputs))
                 times[name].append(time.perf_counter() - t0)
     for name, (b, layout, _, _) in cases.items():
-        st = {"compile_s": compile_s[name], **_median_stats(times[name])}
+        st = {"compile_s": compile_s[name], **stats_of(times[name])}
         out["figures"][name] = {**st, "balls": b, "layout": layout, "per_ball_s": st["median_s"] / b}
     return out
 
@@ -169,14 +168,12 @@ def _spawn(args: list[str]) -> dict:
             return json.load(f)
 
 
-def _median_stats(values) -> dict:
-    return {"median_s": statistics.median(values), "min_s": min(values), "max_s": max(values), "repeats": len(values)}
-
-
 def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int = 30, quick: bool = False,
         sections=("sweep", "objective"), log=print) -> dict:
     """Both sections, each child a fresh process; returns the report."""
     import numpy as np
+
+    from benchmarks.timing import stats_of
 
     started = time.strftime("%Y-%m-%dT%H:%M:%S")
     t_start = time.perf_counter()
@@ -195,8 +192,8 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
         for n, rs in runs.items():
             figs[f"sweep_{n}_devices"] = {
                 "devices": n, "device_list": rs[0]["device_list"], "device": rs[0]["machine"]["device"],
-                "total": _median_stats([x["total_s"] for x in rs]), "compile": _median_stats([x["compile_s"] for x in rs]),
-                "run": _median_stats([x["run_s"] for x in rs]), "status": rs[0]["status"],
+                "total": stats_of([x["total_s"] for x in rs]), "compile": stats_of([x["compile_s"] for x in rs]),
+                "run": stats_of([x["run_s"] for x in rs]), "status": rs[0]["status"],
                 "iterations": rs[0]["iterations"],
                 "max_abs_q_diff_vs_first": max(float(np.max(np.abs(np.asarray(x["q"]) - ref_q))) for x in rs)}
         base = figs[f"sweep_{devices[0]}_devices"]
