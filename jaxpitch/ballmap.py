@@ -36,8 +36,8 @@ import time
 
 import numpy as np
 
-from jaxpitch import analysis, presets
-from jaxpitch.balls import make_ball
+from jaxpitch import analysis
+from jaxpitch.balls import make_ball, outside_envelope
 from jaxpitch.log import format_seconds
 from jaxpitch.motion import Motion
 from jaxpitch.optimize import OptimizeConfig, status_name
@@ -113,12 +113,6 @@ def grid_balls(masses, radii, aspect: float = 1.0) -> dict:
     return out
 
 
-def _in_envelope(ball) -> bool:
-    """Mass, grip radius and density inside presets.BALL_ENVELOPE (about 2x the span of Table 2)."""
-    vals = {"mass": float(ball.mass), "radius": float(ball.radius), "density": float(ball.density)}
-    return all(presets.BALL_ENVELOPE[k][0] <= v <= presets.BALL_ENVELOPE[k][1] for k, v in vals.items())
-
-
 def _rows(motion_name, arm, t, qs, balls, masses, radii, aspect, solver):
     """Per ball (mass-major) the CSV row: geometry, solver fields, Table 3, margin and group."""
     names = list(balls)
@@ -134,7 +128,7 @@ def _rows(motion_name, arm, t, qs, balls, masses, radii, aspect, solver):
         row = {"motion": motion_name, "mass_index": k // n_r, "radius_index": k % n_r, "ball": n,
                "mass_kg": float(masses[k // n_r]), "radius_m": float(radii[k % n_r]),
                "half_length_m": float(np.asarray(b.half_lengths)[1]), "aspect": float(aspect),
-               "density_kg_m3": float(b.density), "in_envelope": _in_envelope(b), **solver[k]}
+               "density_kg_m3": float(b.density), "in_envelope": not outside_envelope(b), **solver[k]}
         row.update({key: tab[key] for key in analysis.TABLE3_KEYS})
         row["release_margin_mps"] = tab["release_margin"]
         row["margin_window_min_mps"] = tab["margin_window_min"]

@@ -474,6 +474,22 @@ def football_report() -> dict:
 # --------------------------------------------------------------------------
 # Batches
 # --------------------------------------------------------------------------
+def outside_envelope(ball: Ball) -> list:
+    """What of ``ball`` lies outside the plausible balls, ``presets.BALL_ENVELOPE`` (about 2x Table 2's span).
+
+    Returns:
+      a list of (quantity, value, unit, (low, high)) for its mass [kg], grip radius [m] and
+      density [kg/m^3] outside their ranges; empty for a plausible ball.
+    """
+    out = []
+    for key, value, unit in (("mass", ball.mass, "kg"), ("radius", ball.radius, "m"),
+                             ("density", ball.density, "kg/m^3")):
+        lo, hi = presets.BALL_ENVELOPE[key]
+        if not lo <= float(value) <= hi:
+            out.append((key, float(value), unit, (lo, hi)))
+    return out
+
+
 def stack_balls(balls: Iterable[Ball] | Mapping[str, Ball]) -> Ball:
     """Stack balls into one batched Ball (leading axis = ball).
 

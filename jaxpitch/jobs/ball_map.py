@@ -44,7 +44,9 @@ from jaxpitch.jobs.cli import (  # noqa: E402
     setup_parallel,
 )
 from jaxpitch.jobs.robustness import CAPTURE_FILE  # noqa: E402
-from jaxpitch.jobs.sweep_balls import EXIT_UNCONVERGED, FULL, setup_compile_cache, config_of  # noqa: E402
+from jaxpitch.jobs.sweep_balls import (  # noqa: E402
+    EXIT_UNCONVERGED, FULL, add_compile_cache_options, config_of, setup_compile_cache,
+)
 
 #: --quick: a 2 x 2 grid with a tiny optimiser budget (a smoke test: not converged, and says so).
 QUICK = dict(grid=2, n_basis=6, max_iter=3, max_outer=1)
@@ -88,10 +90,7 @@ def parse_args(argv=None):
     p.add_argument("--max-outer", type=int, metavar="N", help="outer iterations (weight renewals) at most")
     p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
     p.add_argument("--batch", type=int, default=1, metavar="B", help="balls vmapped together (default 1)")
-    p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
-                       "JAXPITCH_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxpitch", "xla")),
-                   help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
-    p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
+    add_compile_cache_options(p)
     add_parallel_options(p)
     add_logging_options(p, progress_every=True)
     return p.parse_args(argv)

@@ -89,10 +89,7 @@ def parse_args(argv=None):
                         "program is the largest the analysis compiles)")
     p.add_argument("--c3d", action="store_true",
                    help="also write the model's markers as markers_<ball>.c3d (needs ezc3d: pip install ezc3d)")
-    p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
-                       "JAXPITCH_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxpitch", "xla")),
-                   help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
-    p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
+    add_compile_cache_options(p)
     p.add_argument("--batch", type=int, default=1, metavar="B",
                    help="balls vmapped together (default 1: one after another, as fast on a CPU and quicker to compile; "
                         "the number of balls on an accelerator)")
@@ -133,23 +130,28 @@ def build_balls(args) -> dict:
         except ValueError:
             raise ValueError(f"--ball {spec!r}: mass and radius must be numbers (kg, m)") from None
         balls[name] = make_ball(name, mass_f, radius_f)
-        _warn_envelope(name, mass_f, radius_f)
+        _warn_envelope(name, balls[name])
     if not balls:
         raise ValueError("no balls to sweep")
     return balls
 
 
-def _warn_envelope(name, mass, radius):
-    """Warn when a custom sphere lies outside presets.BALL_ENVELOPE (mass, radius, density)."""
-    import math
+def _warn_envelope(name, ball):
+    """Warn when a custom ball lies outside presets.BALL_ENVELOPE (:func:`jaxpitch.balls.outside_envelope`)."""
+    from jaxpitch.balls import outside_envelope
 
-    density = mass / (4.0 / 3.0 * math.pi * radius**3)
-    for key, value, unit in (("mass", mass, "kg"), ("radius", radius, "m"), ("density", density, "kg/m^3")):
-        lo, hi = presets.BALL_ENVELOPE[key]
-        if not lo <= value <= hi:
-            warnings.warn(f"--ball {name}: {key} {value:.4g} {unit} is outside the plausible {lo:g}-{hi:g} {unit} "
-                          "(presets.BALL_ENVELOPE, about 2x the span of Table 2); the results may be far outside "
-                          "what a human arm can do", UserWarning, stacklevel=2)
+    for key, value, unit, (lo, hi) in outside_envelope(ball):
+        warnings.warn(f"--ball {name}: {key} {value:.4g} {unit} is outside the plausible {lo:g}-{hi:g} {unit} "
+                      "(presets.BALL_ENVELOPE, about 2x the span of Table 2); the results may be far outside "
+                      "what a human arm can do", UserWarning, stacklevel=2)
+
+
+def add_compile_cache_options(p) -> None:
+    """``--compile-cache DIR`` and ``--no-compile-cache`` (used with :func:`setup_compile_cache`)."""
+    p.add_argument("--compile-cache", metavar="DIR", default=os.environ.get(
+                       "JAXPITCH_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxpitch", "xla")),
+                   help="persistent cache of compiled programs (default $JAXPITCH_CACHE_DIR or ~/.cache/jaxpitch/xla)")
+    p.add_argument("--no-compile-cache", action="store_true", help="compile everything afresh, cache nothing")
 
 
 def setup_compile_cache(folder):
