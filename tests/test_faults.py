@@ -13,6 +13,7 @@ import warnings
 
 import jax
 import pytest
+from job_env import quick_compile_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -257,8 +258,9 @@ def test_a_full_disk_names_the_file_and_keeps_the_old_one(tmp_path, capsys):
 # kill -9 of the real main job, then --resume: outputs bitwise equal to an uninterrupted run.
 # --------------------------------------------------------------------------------------------
 #: Small settings that still run 3 outer iterations (none converges in 100 BFGS iterations), with
-#: one Table 2 ball and a custom one; an outer iteration takes ~0.3 s here, so a SIGKILL sent on
-#: reading the progress line lands inside the next one.
+#: one Table 2 ball and a custom one; an outer iteration takes ~0.7 s here (XLA's quick compilation,
+#: tests/job_env.py: every run of the test alike), so a SIGKILL sent on reading the progress line
+#: lands inside the next one.
 KILL_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "4", "--max-iter", "100",
              "--max-outer", "3", "--no-animation"]
 CACHE = os.environ["JAXPITCH_CACHE_DIR"]  # the suite's compile cache (tests/conftest.py)
@@ -268,7 +270,7 @@ def _sweep(out, *extra, kill_on=None):
     """Run the main job; with ``kill_on``, SIGKILL it when a stdout line starts so (indent ignored). Returns (rc, stdout, stderr)."""
     import signal
 
-    env = {**os.environ, "JAXPITCH_CACHE_DIR": str(CACHE), "PYTHONUNBUFFERED": "1"}
+    env = quick_compile_env(JAXPITCH_CACHE_DIR=str(CACHE), PYTHONUNBUFFERED="1")  # tests/job_env.py
     p = subprocess.Popen([sys.executable, "-m", "experiments.sweep_balls", *KILL_ARGS, *extra, "--out", str(out)],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     lines = []
@@ -320,9 +322,12 @@ def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path
     rc, out, _ = _sweep(run, "--resume", kill_on="analysing and plotting")
     assert rc == -9 and "resuming from" in out and "1 outer iteration(s) done" in out and "outer 2/3" in out
     (run / ".hand_jerk.0123abcd.tmp.png").write_bytes(b"half a png")  # as a kill inside a write leaves one
-    # resume once more: the finished checkpoint is reused, the outputs are written, nothing stale is left
+    # resume once more: the finished checkpoint is reused (left as it is), the outputs are written, nothing
+    # stale is left
+    finished = (run / "checkpoint.npz").read_bytes()
     rc, out, err = _sweep(run, "--resume")
-    assert rc == 3 and "3 outer iteration(s) done" in out and "outer 3/3" not in out, err
+    assert rc == 3 and "resuming from" in out and "3 outer iteration(s) done" in out and "outer 3/3" not in out, err
+    assert (run / "checkpoint.npz").read_bytes() == finished
     assert not [p for p in run.iterdir() if ".tmp" in p.name]
     a, b = _outputs(ref), _outputs(run)
     for key in a:

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from job_env import quick_compile_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "jaxpitch"
@@ -226,7 +227,8 @@ def test_progress_callables_still_receive_the_lines(logged_sweeps, caplog):
 
 # ------------------------------------------------------------------------------ the jobs' options
 def _cli(*args):
-    env = {**os.environ, "JAXPITCH_CACHE_DIR": str(CACHE), "PYTHONUNBUFFERED": "1"}
+    # the log lines are tested, not the optimum: XLA's quick compilation (tests/job_env.py)
+    env = quick_compile_env(JAXPITCH_CACHE_DIR=str(CACHE), PYTHONUNBUFFERED="1")
     return subprocess.run([sys.executable, "-m", "experiments.sweep_balls", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=600, env=env)
 
@@ -255,20 +257,32 @@ def test_verbose_prints_the_inner_lines_compile_and_eta(verbose_run):
     assert "sweep_balls: warning: 1 of 1 balls did not converge" in p.stderr and "bfgs iter" not in p.stderr
 
 
-def test_quiet_prints_no_progress(verbose_run, capsys, monkeypatch):
+def test_quiet_prints_no_progress(verbose_run):
     """--quiet: nothing on stdout, warnings on stderr; it resumes the verbose run's checkpoint (progress ignored)."""
+    out, _ = verbose_run
+    before = (out / "checkpoint.npz").read_bytes()
+    p = _cli("--quick", "--balls", "golf", "--max-iter", "5", "--n-basis", "4", "--max-outer", "2", "--no-animation",
+             "--out", out, "--resume", "--quiet")
+    assert p.returncode == 0 and p.stdout == "", p.stdout
+    assert "sweep_balls: warning: 1 of 1 balls did not converge" in p.stderr
+    assert (out / "checkpoint.npz").read_bytes() == before  # resumed (same fingerprint), nothing redone
+
+
+@pytest.mark.parametrize("argv", [["--quiet"], ["--verbose"], []])
+def test_the_jobs_logging_is_undone(tmp_path, capsys, monkeypatch, argv):
+    """main() installs its handler and one-line warnings for the run and removes the handler after it.
+
+    The run here stops at its input (a motion file that is not one, exit status 2): the same
+    ``job_logging`` context ends a finished run (the CLI runs above, in their own processes).
+    """
     from jaxpitch.jobs import sweep_balls
 
-    out, _ = verbose_run
     monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # main() installs a one-line printer
-    before = (out / "checkpoint.npz").read_bytes()
-    rc = sweep_balls.main(["--quick", "--balls", "golf", "--max-iter", "5", "--n-basis", "4", "--max-outer", "2",
-                           "--no-animation", "--out", str(out), "--resume", "--quiet", "--no-compile-cache"])
-    cap = capsys.readouterr()
-    assert rc == 0 and cap.out == "", cap.out
-    assert "sweep_balls: warning: 1 of 1 balls did not converge" in cap.err
-    assert (out / "checkpoint.npz").read_bytes() == before  # resumed (same fingerprint), nothing redone
-    # the job's logging was undone: the library is back to its NullHandler
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    rc = sweep_balls.main([*argv, "--initial-motion", str(bad), "--out", str(tmp_path / "out"), "--no-compile-cache"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("sweep_balls: error: ") and "bad.csv" in err, err
     lg = logging.getLogger("jaxpitch")
     assert [type(h) for h in lg.handlers] == [logging.NullHandler] and lg.propagate and lg.level == logging.NOTSET
 

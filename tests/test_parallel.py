@@ -22,6 +22,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from job_env import quick_compile_env  # XLA's quick compilation (tests/job_env.py)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: One xdist worker runs this module, so its module-scoped reference run is made once.
@@ -85,9 +86,7 @@ WORKER = textwrap.dedent('''
 
 
 def _env():
-    flags = os.environ.get("XLA_FLAGS", "")
-    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1",
-            "XLA_FLAGS": f"{flags} --xla_backend_optimization_level=0".strip()}
+    return quick_compile_env(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 
 
 def _worker(tmp_path, spec):

@@ -95,18 +95,8 @@ def test_summary_and_motions(quick_run):
         assert np.all(np.isfinite(m["q"]))
 
 
-def test_resume_continues_from_the_checkpoint(quick_run):
-    out, _ = quick_run
-    before = (out / "checkpoint.npz").read_bytes()
-    p = run("--quick", "--resume", "--no-animation", "--out", str(out))  # the GIF: tested on the quick run
-    assert p.returncode == 0, p.stderr
-    assert "resuming from" in p.stdout and "1 outer iteration(s) done" in p.stdout
-    assert "outer 1/1" not in p.stdout  # nothing left to optimise: the finished iteration is kept
-    assert (out / "checkpoint.npz").read_bytes() == before
-    assert (out / "table3.csv").is_file()
-
-
-# A custom ball, a subset and an unconverged run (exit status 3): tests/test_faults.py's kill -9 test.
+# A custom ball, a subset, an unconverged run (exit status 3) and --resume of an interrupted and of a finished
+# run through the CLI: tests/test_faults.py's kill -9 test.
 
 
 def test_malformed_motion_file_fails_in_one_line(tmp_path):
