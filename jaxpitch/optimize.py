@@ -410,6 +410,13 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
                              one_sided_error=one_sided_error, one_sided_converge=converge, agrees=agrees)
 
 
+#: :func:`check_stationary` compiled once per (settings, n_random, seed, step) and grid size, for any arm,
+#: motion, ball (a Ball, not a name) and weights passed as arguments: the sweep's report checks its balls one
+#: after another with it, and through the persistent compile cache a later run with the same settings
+#: reuses the program.
+check_stationary_jit = jax.jit(check_stationary, static_argnames=("settings", "n_random", "seed", "step"))
+
+
 def state_to_arrays(state: OuterState) -> dict:
     """An OuterState (batched or not) as a flat dict of numpy arrays (for checkpoints)."""
     d = {}

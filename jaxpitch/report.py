@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import glob
 import io
 import logging
@@ -33,13 +34,12 @@ import jax
 import numpy as np
 
 from jaxpitch import analysis, markers, plotting, presets
-from jaxpitch.balls import stack_balls
 from jaxpitch.files import atomic_save_npz, atomic_write_json, atomic_write_text
 from jaxpitch.flight import ball_flight
 from jaxpitch.model import ARM, JOINT_INDEX, N_TRUNK
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.objective import ARM_COORDINATES, TERM_NAMES, terms
-from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, check_stationary, status_name
+from jaxpitch.optimize import REL_GRAD_TOL, OptimizeConfig, check_stationary_jit, status_name
 from jaxpitch.sensitivity import (
     OUTPUT_NAMES, OUTPUT_UNITS, PARAMETER_NAMES, PARAMETER_UNITS, STATIONARY_SLACK, sensitivities,
 )
@@ -172,30 +172,45 @@ def _sensitivity_entry(s) -> dict:
     }
 
 
-def sensitivity_entries(arm, motion: Motion, stacked, res: dict, config: OptimizeConfig, solver: dict) -> dict:
+# One ball per call, jitted once per module (optimize.check_stationary_jit too; every array an argument, none closed over: XLA would constant-fold
+# the model, and a closure would be traced anew by every analyse): one compiled program serves any number of
+# balls, every call and, through the persistent compile cache, every run with the same settings and grid.
+# Balls one after another cost no more than vmapped on a CPU (benchmarks/README.md).
+@functools.partial(jax.jit, static_argnames="settings")
+def _torques_one(arm, t, q, ball, settings):
+    """The joint torques [N, N m] (N, 12) of one ball's motion (held before release, free after: eq. 1-3)."""
+    return terms(arm, Motion(t=t, q=q), ball, settings).tau
+
+
+@functools.partial(jax.jit, static_argnames="settings")
+def _sensitivities_one(arm, t, q, ball, weights, settings):
+    """:func:`jaxpitch.sensitivity.sensitivities` of one ball's optimum."""
+    return sensitivities(arm, Motion(t=t, q=q), ball, weights, settings)
+
+
+def _stacked(outs: list):
+    """Per-ball results (pytrees) fetched and stacked on a leading ball axis."""
+    return jax.tree.map(lambda *x: np.stack(x), *jax.device_get(outs))
+
+
+def sensitivity_entries(arm, motion: Motion, balls: list, res: dict, config: OptimizeConfig, solver: dict) -> dict:
     """Per ball, the implicit sensitivities of its optimum for summary.json (:func:`jaxpitch.sensitivity.sensitivities`).
 
-    Computed, in one vmapped program, for the balls whose motion is a verified stationary point
+    Computed, one ball after another by one compiled program, for the balls whose motion is a verified stationary point
     (``solver[name]["verified"]``) with a relative gradient within the sensitivities' tolerance;
     the others get status ``"skipped"`` and nulls (no derivative of a point that is not an optimum).
     The weights are the last inner loop's, held fixed (docs/model.md, "Sensitivities").
 
-    Args: arm, motion (the grid), config: the sweep's; stacked: the balls stacked in ``res["names"]``'
-    order; res: :func:`jaxpitch.sweep.run_sweep`'s dict; solver: :func:`_solver_entry` per ball.
+    Args: arm, motion (the grid), config: the sweep's; balls: the Balls in ``res["names"]``' order;
+    res: :func:`jaxpitch.sweep.run_sweep`'s dict; solver: :func:`_solver_entry` per ball.
     """
     names = list(res["names"])
     grad = np.asarray(res["grad_norm"], dtype=float)
     todo = [i for i, n in enumerate(names) if solver[n]["verified"] and np.isfinite(grad[i])
             and grad[i] <= STATIONARY_SLACK * REL_GRAD_TOL]
-    found = {}
-    if todo:
-        idx = np.asarray(todo)
-        sub = jax.tree.map(lambda x: np.asarray(x)[idx], stacked)
-        # every array an argument (none closed over: XLA would constant-fold the model)
-        fn = jax.jit(jax.vmap(lambda a, t, q, b, w: sensitivities(a, Motion(t=t, q=q), b, w, config.objective),
-                              in_axes=(None, None, 0, 0, 0)))
-        s = jax.device_get(fn(arm, motion.t, np.asarray(res["q"])[idx], sub, np.asarray(res["weights"])[idx]))
-        found = {names[i]: jax.tree.map(lambda x, k=k: x[k], s) for k, i in enumerate(todo)}
+    q, w = np.asarray(res["q"]), np.asarray(res["weights"])
+    found = {names[i]: jax.device_get(_sensitivities_one(arm, motion.t, q[i], balls[i], w[i], config.objective))
+             for i in todo}
     return {n: _sensitivity_entry(found.get(n)) for n in names}
 
 
@@ -217,9 +232,10 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
     say = progress or (lambda _s: None)
     names = list(res["names"])
     say("checking stationarity by finite differences...")
-    stacked = stack_balls([balls[n] for n in names])
-    chk = jax.device_get(jax.jit(jax.vmap(lambda q, b, w: check_stationary(
-        arm, Motion(t=motion.t, q=q), b, w, config.objective)))(res["q"], stacked, res["weights"]))
+    ball_list = [balls[n] for n in names]
+    q_all, w_all = np.asarray(res["q"]), np.asarray(res["weights"])
+    chk = _stacked([check_stationary_jit(arm, Motion(t=motion.t, q=q_all[i]), b, w_all[i], config.objective)
+                    for i, b in enumerate(ball_list)])
     solver = {n: _solver_entry(res, i, chk, config) for i, n in enumerate(names)}
     say("solver (relative gradient ||dE/dy||_inf/|E| [1/rad]; dq: motion change of the last outer iteration [rad]):")
     for n in names:
@@ -230,12 +246,11 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
     sens = {}
     if sensitivity:
         say("sensitivities by implicit differentiation at the verified optima...")
-        sens = sensitivity_entries(arm, motion, stacked, res, config, solver)
+        sens = sensitivity_entries(arm, motion, ball_list, res, config, solver)
     say("analysing and plotting...")
-    # torques of every motion (held before release, free after), one vmapped call
-    tau_all = jax.jit(jax.vmap(lambda q, b: terms(arm, Motion(t=motion.t, q=q), b, config.objective).tau))(
-        res["q"], stacked)
-    taus = {n: np.asarray(tau_all[i]) for i, n in enumerate(names)}
+    # torques of every motion (held before release, free after)
+    taus = {n: np.asarray(_torques_one(arm, motion.t, q_all[i], ball_list[i], config.objective))
+            for i, n in enumerate(names)}
     series, rows, flights = {}, {}, {}
     for i, n in enumerate(names):
         s = analysis.kinematic_series(arm, Motion(t=motion.t, q=res["q"][i]), balls[n])

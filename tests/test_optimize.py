@@ -12,7 +12,7 @@ from jaxpitch.model import default_arm
 from jaxpitch.motion import Motion, default_motion
 from jaxpitch.objective import ObjectiveSettings, terms
 from jaxpitch.optimize import (
-    RUNNING, OptimizeConfig, Status, check_stationary, optimize, outer_init, outer_step, outer_terminate, result,
+    RUNNING, OptimizeConfig, Status, check_stationary_jit, optimize, outer_init, outer_step, outer_terminate, result,
     state_from_arrays, state_to_arrays, status_name,
 )
 
@@ -52,8 +52,8 @@ def test_converges_to_a_verified_stationary_point(setup, baseball_result):
     assert float(r.change[k - 1]) < CONFIG.outer_tol  # and the outer loop a fixed point
     assert float(r.grad_norm) <= CONFIG.inner.gtol_value
     # the stationary point is real: finite differences of E (eq. 4 afresh, at the returned motion) agree
-    chk = jax.jit(lambda q, w: check_stationary(arm, Motion(t=m.t, q=q), BALLS["baseball"], w, CONFIG.objective))(
-        r.q, r.weights)
+    # the report's compiled check (jaxpitch.report.analyse: tests/test_sweep.py's library test runs the same program)
+    chk = check_stationary_jit(arm, Motion(t=m.t, q=r.q), BALLS["baseball"], r.weights, CONFIG.objective)
     assert float(chk.rel_grad) <= CONFIG.inner.gtol_value * 1.0001
     assert float(chk.fd_error) <= FD_AGREE * CONFIG.inner.gtol_value
     assert float(chk.slope_fd[0]) > 0  # along the gradient E rises, by finite differences too

@@ -5,14 +5,13 @@ report.write_figures, optimize.state_to_arrays, robustness._tables) on a small r
 added to an output without a line in docs/outputs.md fails here. To keep it cheap (about 10 s) the
 report is of the default motion, unoptimised (optimize.outer_init: the state a sweep starts from),
 with the two expensive numerical parts of analyse replaced by stand-ins of the same structure: the
-finite-difference check (optimize.check_stationary) and the torques (objective.terms). Everything
+finite-difference check (optimize.check_stationary_jit) and the torques (report._torques_one). Everything
 else analyse does (kinematics, Table 3, grouping, events, flights) and every writer run for real.
 """
 
 import json
 import os
 import re
-import types
 
 import jax
 import jax.numpy as jnp
@@ -67,8 +66,8 @@ def written(tmp_path_factory):
                                  agrees=jnp.array(True))
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(report, "check_stationary", check_stand_in)
-    mp.setattr(report, "terms", lambda arm, motion, ball, settings: types.SimpleNamespace(tau=jnp.zeros_like(motion.q)))
+    mp.setattr(report, "check_stationary_jit", check_stand_in)
+    mp.setattr(report, "_torques_one", lambda arm, t, q, ball, settings: jnp.zeros_like(q))
     try:
         rep = report.analyse(arm, motion, balls, res, cfg, source="docs test", settings=dict(FULL))
     finally:
