@@ -402,7 +402,8 @@ def write_models(rep: SweepReport, out: str) -> list:
     return [os.fspath(f) for f in files]
 
 
-def write_figures(rep: SweepReport, out: str, *, animation="gif", formats=("png",)) -> list:
+def write_figures(rep: SweepReport, out: str, *, animation="gif", formats=("png",),
+                  animation_frames: int = plotting.ANIMATION_MAX_FRAMES) -> list:
     """Graphs 1-15 per ball, hand acceleration and jerk, Figure 4 and the animation; returns every path written.
 
     Args:
@@ -412,6 +413,7 @@ def write_figures(rep: SweepReport, out: str, *, animation="gif", formats=("png"
         True / False mean "gif" / "none".
       formats: figure formats among ``plotting.FIGURE_FORMATS`` ("png", "pdf", "svg"; PNG always):
         every figure is written in each, ``<figure>.png``, ``<figure>.pdf``, ``<figure>.svg``.
+      animation_frames: the animation's frames at most (``plotting.animate_3d``'s ``max_frames``).
     """
     mode = plotting.animation_mode(animation)
     formats = plotting.figure_formats(formats)
@@ -445,7 +447,8 @@ def write_figures(rep: SweepReport, out: str, *, animation="gif", formats=("png"
     if mode != "none":
         figs.extend(plotting.animate_3d({n: series[n] for n in names},
                                         {n: (f[0], f[1]) for n, f in rep.flights.items()},
-                                        os.path.join(out, "animation.gif"), mp4=mode == "mp4"))
+                                        os.path.join(out, "animation.gif"), mp4=mode == "mp4",
+                                        max_frames=animation_frames))
     return figs
 
 
@@ -598,7 +601,7 @@ def remove_stale_outputs(out, names, *, c3d: bool | None = None, formats=None, a
 
 
 def write_all(rep: SweepReport, out_dir, *, animation="gif", formats=("png",), c3d: bool = False,
-              progress=logging.getLogger(__name__).info) -> list:
+              progress=logging.getLogger(__name__).info, animation_frames: int = plotting.ANIMATION_MAX_FRAMES) -> list:
     """Every output of the main job in ``out_dir`` (created); returns the paths written.
 
     Args:
@@ -610,6 +613,7 @@ def write_all(rep: SweepReport, out_dir, *, animation="gif", formats=("png",), c
       c3d: also write ``markers_<ball>.c3d`` (needs ezc3d; off by default, so that the
         outputs do not depend on what is installed).
       progress: callable taking one line of text (default: the ``jaxpitch.report`` logger), or None.
+      animation_frames: the animation's frames at most (:func:`write_figures`).
     Per-ball outputs of balls no longer in the run, and C3D files, PDF / SVG figures and
     animation.mp4 that this run did not write (they would hold an earlier motion), are
     removed (one progress line says which).
@@ -618,7 +622,7 @@ def write_all(rep: SweepReport, out_dir, *, animation="gif", formats=("png",), c
     out = os.path.abspath(os.fspath(out_dir))
     os.makedirs(out, exist_ok=True)
     files = write_data(rep, out, c3d=c3d) + write_models(rep, out)
-    figs = write_figures(rep, out, animation=animation, formats=formats)
+    figs = write_figures(rep, out, animation=animation, formats=formats, animation_frames=animation_frames)
     if plotting.animation_mode(animation) != "none":  # what was written: "mp4" may have fallen back to the GIF
         animation = "mp4" if any(f.endswith(".mp4") for f in figs) else "gif"
     stale = remove_stale_outputs(out, rep.names, c3d=c3d, formats=formats, animation=animation)

@@ -39,9 +39,11 @@ from jaxpitch.jobs.cli import (  # noqa: E402
     setup_parallel,
 )
 from jaxpitch import bfgs, presets  # noqa: E402
-from jaxpitch.plotting import ANIMATION_MODES, figure_formats  # noqa: E402
+from jaxpitch.plotting import ANIMATION_MAX_FRAMES, ANIMATION_MODES, figure_formats  # noqa: E402
 
 QUICK = dict(n_basis=12, max_iter=15, max_outer=1)
+#: --quick's animation: frames at most (the full run's: plotting.ANIMATION_MAX_FRAMES; ~0.15 s a frame for 8 balls).
+QUICK_ANIMATION_FRAMES = 15
 FULL = dict(n_basis=15, max_iter=3000, max_outer=12)
 #: Exit status when a ball did not reach a verified stationary point (without --allow-unconverged).
 EXIT_UNCONVERGED = 3
@@ -69,7 +71,7 @@ def parse_args(argv=None):
     p.add_argument("--quick", action="store_true",
                    help=f"a short run (under a minute, not converged; implies --allow-unconverged): "
                         f"{QUICK['n_basis']} splines per joint, {QUICK['max_iter']} BFGS iterations, "
-                        f"{QUICK['max_outer']} outer iteration")
+                        f"{QUICK['max_outer']} outer iteration, a {QUICK_ANIMATION_FRAMES}-frame animation")
     p.add_argument("--allow-unconverged", action="store_true",
                    help=f"exit 0 even when a ball did not converge (default: exit {EXIT_UNCONVERGED} with a one-line "
                         "reason; the outputs are written either way, with every ball's status)")
@@ -277,8 +279,9 @@ def _run(args) -> int:
                          progress=report_log, sensitivity=not args.no_sensitivity)
     for n, f in rep.flags.items():
         log.warning(f"{n}: " + "; ".join(f) + " (outside physical ranges)")
+    frames = QUICK_ANIMATION_FRAMES if args.quick else ANIMATION_MAX_FRAMES
     files = report.write_all(rep, out, animation=animation, formats=formats, c3d=args.c3d,
-                             progress=report_log)
+                             progress=report_log, animation_frames=frames)
     _, md_text = report.table3_files(rep.names, rep.rows)
     names, solver, unconverged = rep.names, rep.solver, rep.unconverged
 
