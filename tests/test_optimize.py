@@ -145,19 +145,24 @@ def test_vmapped_over_balls_each_member_stops_on_its_own(setup, baseball_result)
     """optimize vmapped over two balls, one of them with a NaN mass: statuses per member.
 
     The NaN ball is reported ``nonfinite`` (never converged) after one outer
-    iteration and keeps the initial motion (the best finite iterate); the other
-    converges, to the optimum it reaches alone (a second converging ball would only
-    lengthen the run: tests/test_sweep.py's batch test vmaps two).
+    iteration and keeps the initial motion (the best finite iterate). The other starts
+    from its optimum (baseball_result's motion: an outer fixed point, so its weights are
+    the optimum's) and must be recognised as converged there and stay there, while its
+    neighbour fails: a vmapped path to convergence from the initial motion is
+    tests/test_sweep.py's batch test (starting there too would only lengthen this run:
+    under vmap both members are computed until the last stops).
     """
     arm, m = setup
     # Ball(mass=nan) is refused at construction; a ball rebuilt by JAX (tree.map) is not checked
     good = stack_balls([BALLS["baseball"], BALLS["golf"]])
     balls = jax.tree.map(lambda x: x.at[1].set(jnp.nan) if x is good.mass else x, good)
-    r = jax.jit(jax.vmap(lambda a, mm, b: optimize(a, mm, b, CONFIG), in_axes=(None, None, 0)))(arm, m, balls)
+    starts = jnp.stack([baseball_result.q, m.q])
+    r = jax.jit(jax.vmap(lambda a, t, q, b: optimize(a, Motion(t=t, q=q), b, CONFIG), in_axes=(None, None, 0, 0)))(
+        arm, m.t, starts, balls)
     assert [status_name(s) for s in r.status] == ["converged", "nonfinite"]
     assert [bool(c) for c in r.converged] == [True, False]
     assert int(r.outer_iterations[1]) == 1
     np.testing.assert_array_equal(np.asarray(r.q[1]), np.asarray(m.q))
-    assert int(r.outer_iterations[0]) == int(baseball_result.outer_iterations)
-    # the same optimum to the accuracy the tolerances determine it (rounding differs under vmap)
+    assert int(r.outer_iterations[0]) <= 2 and float(r.grad_norm[0]) <= CONFIG.inner.gtol_value
+    # still the optimum, to the accuracy the tolerances determine it (rounding differs under vmap)
     np.testing.assert_allclose(np.asarray(r.q[0]), np.asarray(baseball_result.q), atol=VMAP_ATOL)

@@ -61,14 +61,17 @@ def problem():
     args = make_args(arm, motion, ball, SETTINGS)
     w = args.weights
     n = n_params(SETTINGS, motion.t.shape[0])
-    e0 = objective(jnp.zeros(n), args)[0]
 
     def scaled(y, a):
         e, aux = objective(y, a[0])
         return e / a[1], aux
 
-    res = jax.jit(lambda a, s: bfgs.minimize(scaled, jnp.zeros(n), (a, s), bfgs.BFGSSettings(
-        max_iter=2000, gtol=0.0, gtol_value=BFGS_TOL), has_aux=True))(args, e0)
+    def solve(a):  # E at the initial motion (the scale) inside the program: evaluated eagerly it costs ~5 s
+        e0 = objective(jnp.zeros(n), a)[0]
+        return bfgs.minimize(scaled, jnp.zeros(n), (a, e0), bfgs.BFGSSettings(
+            max_iter=2000, gtol=0.0, gtol_value=BFGS_TOL), has_aux=True)
+
+    res = jax.jit(solve)(args)
     assert int(res.status) in (bfgs.CONVERGED, bfgs.LINESEARCH_FAILED), int(res.status)
     q = motion_from_y(res.y, args).q
     sens = jax.jit(lambda arm, q, ball, w, y, tol, cond: S.sensitivities(
