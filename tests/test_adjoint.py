@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compiled import objective_value_and_grad
 
 from jaxpitch import dynamics
 from jaxpitch.balls import BALLS, stack_balls
@@ -161,7 +162,9 @@ def test_objective_value_and_gradient_unchanged():
                 dynamics.ARM_PASS_GRADIENT = old
         return jax.jit(jax.value_and_grad(e))
 
-    fns = {g: vg(g) for g in ("autodiff", "adjoint")}
+    # the adjoint is the default arm pass: tests/compiled.py's program (tests/test_objective.py's too)
+    assert dynamics.ARM_PASS_GRADIENT == "adjoint"
+    fns = {"autodiff": vg("autodiff"), "adjoint": objective_value_and_grad}
     rng = np.random.default_rng(7)
     for s in (0.0, 0.01, 0.05):
         y = jnp.asarray(rng.normal(size=n_params(args))) * s

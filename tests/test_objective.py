@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compiled import objective_value_and_grad
 
 from jaxpitch import presets
 from jaxpitch.balls import BALLS
@@ -26,7 +27,7 @@ pytestmark = pytest.mark.xdist_group("objective")
 # closure over args, compiles the objective anew in every test (the suite is compile-bound).
 _terms = jax.jit(terms)
 _value = jax.jit(lambda y, args: objective(y, args)[0])
-_value_and_grad = jax.jit(jax.value_and_grad(lambda y, args: objective(y, args)[0]))
+_value_and_grad = objective_value_and_grad  # tests/compiled.py: tests/test_adjoint.py runs it too
 _release = jax.jit(lambda y, arm, ball, args: continuous_release(arm, motion_from_y(y, args), ball))
 _release_time_grad = jax.jit(jax.grad(
     lambda y, arm, ball, args: continuous_release(arm, motion_from_y(y, args), ball).time))
