@@ -1,6 +1,7 @@
 """The sweep and the objective with the ball axis over devices (issue 16, item 4's parallel targets).
 
     python -m benchmarks.bench_parallel [--devices 1 2] [--repeats 3] [--batches 1 8 64] [--quick]
+                                        [--only sweep,objective,map]
 
 1. **Sweep**: the 8-ball sweep (``jaxpitch.sweep.run_sweep``, the default ``OptimizeConfig``, as the
    main job) on 1 and on 2 devices, each in a fresh subprocess (the device count is fixed when JAX
@@ -11,12 +12,16 @@
    subprocess with every device, for these layouts of the ball axis:
    ``vmap`` (one device, the ball axis a leading batch axis: one vectorised program),
    ``map`` (one device, ``lax.map``: one ball after another in one program),
-   ``blocks_map`` (what ``run_sweep(devices=n)`` does: contiguous blocks, one per device, each device
-   running the one-device ``map`` program on its block, all dispatched before any is waited for),
+   ``blocks_map`` (what ``run_sweep(devices=n)`` does: one block per device, each device running the
+   one-device ``map`` program on its block, all dispatched before any is waited for),
    ``sharded_map`` / ``sharded_vmap`` (the ball axis sharded over every device with ``jax.shard_map``,
    each device mapping / vmapping its contiguous block). Batch 1 is the unbatched function.
    Compile apart (``benchmarks.timing.measure``'s first call), warm-up, then every case timed in interleaved
    rounds (``block_until_ready``), medians.
+3. **The ball map** (``--only map``, not in the default sections: minutes): the default 8 x 8 map of one
+   initial motion (``python -m experiments.ball_map --initial-motions default --devices N``, the job as a
+   user runs it) on the largest device count, cold (a fresh compile cache), once: wall time end to end,
+   the job's compile and optimisation lines, the statuses, the child's peak RSS (``os.wait4``).
 
 Prints a table and writes ``benchmarks/results/parallel.json`` atomically (``--out``). Nothing here is
 asserted; the machine is shared and noisy: read the medians.
@@ -199,9 +204,10 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
         base = figs[f"sweep_{devices[0]}_devices"]
         derived = {}
         ev = np.asarray(runs[devices[0]][0]["evaluations_per_outer"])  # (balls, outer): the work, ball by ball
-        for n in devices[1:]:  # the best speedup n devices allow with these balls in contiguous blocks (load balance)
+        for n in devices[1:]:  # the best speedup n devices allow with these balls dealt round-robin (load balance)
             pad = -(-len(ev) // n) * n - len(ev)
-            blocks = np.concatenate([ev, np.zeros((pad, ev.shape[1]))]).reshape(n, -1, ev.shape[1]).sum(axis=1)
+            padded = np.concatenate([ev, np.zeros((pad, ev.shape[1]))])
+            blocks = np.stack([padded[d::n].sum(axis=0) for d in range(n)])  # (device, outer): run_sweep's layout
             derived[f"balance_bound_{n}_devices"] = float(ev.sum() / blocks.max(axis=0).sum())
         for n in devices[1:]:
             f = figs[f"sweep_{n}_devices"]
@@ -218,8 +224,46 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
                    if k != "batch_1"}
         report["sections"]["objective"] = {"figures": o["figures"], "derived": derived, "machine": o["machine"],
                                            "devices": o["devices"], "device_list": o["device_list"]}
+    if "map" in sections:
+        n = max(devices)
+        log(f"[bench_parallel] the default 64-ball map on {n} device(s), cold ...")
+        report["sections"]["map"] = map_run(n)
+        f = report["sections"]["map"]
+        log(f"  {f['total_s']:.1f} s, {f['statuses']}, peak RSS {f['peak_rss_mb']:.0f} MB")
     report["wall_s"] = time.perf_counter() - t_start
     return report
+
+
+def map_run(devices: int) -> dict:
+    """``python -m experiments.ball_map --initial-motions default --devices N`` cold: time, statuses, peak RSS."""
+    import csv
+
+    from benchmarks.timing import machine
+
+    with tempfile.TemporaryDirectory() as d:
+        out, log_path = os.path.join(d, "out"), os.path.join(d, "log.txt")
+        cmd = [sys.executable, "-m", "experiments.ball_map", "--initial-motions", "default", "--devices", str(devices),
+               "--out", out, "--compile-cache", os.path.join(d, "xla")]  # a fresh cache: cold
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+        with open(log_path, "w") as fh:
+            t0 = time.perf_counter()
+            p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT, text=True)
+            _, status, usage = os.wait4(p.pid, 0)  # this child's own resource usage
+            total = time.perf_counter() - t0
+        text = open(log_path).read()
+        rc = os.waitstatus_to_exitcode(status)
+        if rc not in (0, 3):  # 3: a ball did not converge (the map is written; its statuses say which)
+            raise RuntimeError(f"ball_map failed (exit {rc}):\n{text[-4000:]}")
+        with open(os.path.join(out, "ball_map.csv")) as f:
+            rows = list(csv.DictReader(f))
+    statuses = {}
+    for r in rows:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    lines = [ln.strip() for ln in text.splitlines()]
+    return {"devices": devices, "balls": len(rows), "total_s": total, "statuses": statuses, "exit_status": rc,
+            "peak_rss_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime,
+            "compile_line": next((ln for ln in lines if ln.startswith("compiled the optimiser")), None),
+            "last_lines": lines[-12:], "machine": machine()}
 
 
 def harness_section(report: dict) -> dict:
@@ -233,6 +277,11 @@ def harness_section(report: dict) -> dict:
                                                             "balls", "per_ball_s")}
     derived = {**report["sections"].get("sweep", {}).get("derived", {}),
                **report["sections"].get("objective", {}).get("derived", {})}
+    mp = report["sections"].get("map")
+    if mp:
+        figs["ball_map_64_cold"] = {"median_s": mp["total_s"], "min_s": mp["total_s"], "max_s": mp["total_s"],
+                                    "repeats": 1, "devices": mp["devices"], "statuses": mp["statuses"],
+                                    "peak_rss_mb": mp["peak_rss_mb"]}
     return {"title": "The ball axis over devices: the 8-ball sweep on 1 and 2 devices, per-ball cost by layout",
             "figures": figs, "derived": derived}
 
@@ -258,6 +307,11 @@ def table(report: dict) -> str:
         for f in ob["figures"].values():
             lines.append(f"| {f['balls']} | {f['layout']} | {1e3 * f['median_s']:.3f} ms | {1e3 * f['per_ball_s']:.3f} ms "
                          f"| {f['per_ball_s'] / one:.2f} | {f['compile_s']:.2f} s |")
+    mp = report["sections"].get("map")
+    if mp:
+        lines += ["", f"default 64-ball map on {mp['devices']} devices, cold: {mp['total_s']:.1f} s end to end, "
+                      f"statuses {mp['statuses']}, peak RSS {mp['peak_rss_mb']:.0f} MB, CPU {mp['cpu_s']:.0f} s; "
+                      f"{mp['compile_line']}"]
     return "\n".join(lines)
 
 
@@ -268,7 +322,7 @@ def main(argv=None) -> int:
     p.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64], help="objective batches (default 1 8 64)")
     p.add_argument("--obj-repeats", type=int, default=30, help="timed calls per objective figure at batch 8 "
                                                                 "(scaled by 8/batch, at least 3)")
-    p.add_argument("--only", default="sweep,objective", help="sections: sweep, objective")
+    p.add_argument("--only", default="sweep,objective", help="sections: sweep, objective, map (minutes)")
     p.add_argument("--quick", action="store_true", help="a short sweep (6 B-splines, 60 BFGS iterations, 2 outer): "
                                                         "a smoke test, the times mean little")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"JSON report (default {os.path.relpath(DEFAULT_OUT, ROOT)})")

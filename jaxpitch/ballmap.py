@@ -2,10 +2,12 @@
 
 Every ball of a grid of spheres (or prolate spheroids of one aspect ratio, :func:`grid_balls`)
 is optimised from one initial motion through :func:`jaxpitch.sweep.run_sweep` (the same
-compiled outer step as the main job; nothing new is optimised here), one mass row of the
-grid after another, each row with its own checkpoint folder ``<out_dir>/m<i>/``: an
-interrupted map loses at most the outer iteration in progress, and a rerun with
-``resume=True`` skips the finished rows (their checkpoints hold the finished state). The
+compiled outer step as the main job; nothing new is optimised here), every ball of the grid
+in one sweep with its checkpoint in ``<out_dir>/checkpoint.npz``: an interrupted map loses at
+most the outer iteration in progress, and a rerun with ``resume=True`` continues from it (a
+finished map is read back without optimising). One sweep rather than one per mass row: the
+balls that need the most outer iterations (a few per map) then overlap, on every device, instead
+of each row waiting for its slowest ball while the other devices idle. The
 same grid evaluated on the initial motion itself, without optimisation
 (:func:`initial_map`), shows what the hand/ball geometry alone gives.
 
@@ -157,21 +159,21 @@ def initial_map(arm, motion: Motion, masses, radii, *, aspect: float = 1.0, moti
 def optimised_map(arm, motion: Motion, masses, radii, config: OptimizeConfig = OptimizeConfig(), *,
                   aspect: float = 1.0, motion_name: str = "default", out_dir=None, resume: bool = False,
                   progress=logger.info, batch: int = 1, devices=None) -> list:
-    """Rows of the grid, every ball optimised from ``motion`` by :func:`jaxpitch.sweep.run_sweep`.
+    """Rows of the grid, every ball optimised from ``motion`` by one :func:`jaxpitch.sweep.run_sweep`.
 
-    One sweep per mass row (R balls), each with its checkpoint in ``out_dir/m<i>/`` (the
-    sweep's ``checkpoint.npz``, atomic, after every outer iteration). With ``resume`` a
-    finished row is read back from its checkpoint without optimising, and a row in progress
-    continues from its last outer iteration; the results equal an uninterrupted run's.
+    The sweep's checkpoint is ``out_dir/checkpoint.npz`` (atomic, after every outer iteration).
+    With ``resume`` the map continues from its last outer iteration (a finished map is read back
+    without optimising); the results equal an uninterrupted run's.
 
     Args:
       arm, motion: the model and the initial motion (t [s] (N,), q [m, rad] (N, 12));
       masses (M,) [kg], radii (R,) [m], aspect [-]: the grid (:func:`grid_balls`);
-      config: the optimiser's settings; motion_name: a label for the rows and progress lines;
-      out_dir: folder of the row checkpoints, or None for none; resume: continue from them;
-      progress: callable taking each line (this module's row lines with an ETA and the
-        sweep's), or None; batch: balls vmapped together; devices: the devices (or their count)
-        each row's balls are sharded over (both as for :func:`jaxpitch.sweep.run_sweep`).
+      config: the optimiser's settings; motion_name: a label for the rows and the last progress line;
+      out_dir: folder of the checkpoint, or None for none; resume: continue from it;
+      progress: callable taking each line (the sweep's, then one line for the map), or None;
+      batch: balls vmapped together; devices: the devices (or their count) the balls are
+        sharded over (both as for :func:`jaxpitch.sweep.run_sweep`: dealt round-robin, so every
+        device gets balls of every mass).
     Returns:
       list of M*R row dicts (:data:`CSV_COLUMNS`), with each ball's sweep status.
     """
@@ -180,28 +182,17 @@ def optimised_map(arm, motion: Motion, masses, radii, config: OptimizeConfig = O
     masses = np.asarray(masses, dtype=float)
     radii = np.asarray(radii, dtype=float)
     balls = grid_balls(masses, radii, aspect)
-    names = list(balls)
-    n_r = len(radii)
-    say = progress or (lambda _line: None)
-    rows, t0, spent = [], time.perf_counter(), []
-    for i, m in enumerate(masses):
-        row_balls = {n: balls[n] for n in names[i * n_r:(i + 1) * n_r]}
-        folder = None if out_dir is None else os.path.join(os.fspath(out_dir), f"m{i}")
-        t_row = time.perf_counter()
-        res = run_sweep(arm, motion, row_balls, config, out_dir=folder, resume=resume, progress=progress, batch=batch,
-                        devices=devices)
-        spent.append(time.perf_counter() - t_row)
-        solver = [dict(status=status_name(res["status"][k]), converged=bool(res["converged"][k]),
-                       outer_iterations=int(res["outer_iterations"][k]), rel_grad_norm=float(res["grad_norm"][k]),
-                       objective=float(res["value"][k])) for k in range(n_r)]
-        rows += _rows(motion_name, arm, motion.t, res["q"], row_balls, masses[i:i + 1], radii, aspect, solver)
-        for r in rows[-n_r:]:
-            r["mass_index"] = i
-        conv = sum(s["converged"] for s in solver)
-        left = len(masses) - i - 1
-        eta = f", ETA ~ {format_seconds(left * float(np.mean(spent)))} (mean row time)" if left else ""
-        say(f"{motion_name}: mass row {i + 1}/{len(masses)} ({m:.3g} kg) done, {conv}/{n_r} converged, "
-            f"{format_seconds(spent[-1])} (total {format_seconds(time.perf_counter() - t0)}){eta}")
+    t0 = time.perf_counter()
+    res = run_sweep(arm, motion, balls, config, out_dir=out_dir, resume=resume, progress=progress, batch=batch,
+                    devices=devices)
+    solver = [dict(status=status_name(res["status"][k]), converged=bool(res["converged"][k]),
+                   outer_iterations=int(res["outer_iterations"][k]), rel_grad_norm=float(res["grad_norm"][k]),
+                   objective=float(res["value"][k])) for k in range(len(balls))]
+    rows = _rows(motion_name, arm, motion.t, res["q"], balls, masses, radii, aspect, solver)
+    if progress:
+        progress(f"{motion_name}: {len(balls)} balls ({len(masses)} masses x {len(radii)} radii) done, "
+                 f"{sum(s['converged'] for s in solver)}/{len(balls)} converged, "
+                 f"{format_seconds(time.perf_counter() - t0)}")
     return rows
 
 

@@ -29,7 +29,8 @@ converge long before ``max_outer``, so it is often far above the time left.
 
 Parallel (``devices=``, and every process of a ``jax.distributed`` run): the ball
 axis is padded to a multiple of the device count (the padding repeats the last
-ball, starts as finished and is dropped) and split in contiguous blocks over a 1-D
+ball, starts as finished and is dropped) and dealt round-robin (device d gets balls d,
+d + D, ...: neighbours in a sweep or a map are alike in cost) in equal blocks over a 1-D
 :class:`jax.sharding.Mesh` of the devices with axis ``"balls"`` (the state is one
 ``jax.Array`` with a ``NamedSharding``); each device runs the one-device program on
 its block, all dispatched before any is waited for, so the devices run at once.
@@ -166,6 +167,11 @@ _COMPILED_MAX = 8
 _CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 
+#: Up to this many balls, each outer iteration's progress line lists every ball (status, BFGS iterations,
+#: motion change); above it (a ball map), how many still run, and their names once 8 or fewer are left.
+PROGRESS_BALLS_LISTED = 16
+
+
 def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say, devices):
     """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
@@ -243,13 +249,16 @@ def _device_list(devices) -> tuple | None:
 
 
 class _Layout:
-    """Where the balls run: this process's share (contiguous), padded to its devices; how to gather.
+    """Where the balls run: this process's share (contiguous), dealt round-robin to its devices; how to gather.
 
     n: balls; per_process: each process's share (the last ones padded with copies of the last
-    ball); index: this process's rows of the stacked balls, its share then the padding to a
-    multiple of its device count; real: which of them are balls of the sweep (not padding);
-    mesh / sharding: the 1-D mesh (axis ``"balls"``) of this process's devices and the ball axis
-    split over it in contiguous blocks.
+    ball); index: this process's rows of the stacked balls in device order: its share, padded to
+    a multiple of its device count, dealt like cards (device d gets the share's balls d, d + D,
+    d + 2D, ... of D devices), so that each device's block is a like mix of the sweep (neighbours
+    in a sweep or a ball map are alike in cost; contiguous blocks gave one device the light balls
+    and the other the heavy ones); real: which rows are balls of the sweep (not padding);
+    order: the share position of each row; mesh / sharding: the 1-D mesh (axis ``"balls"``) of
+    this process's devices and the ball axis split over it in blocks of equal size.
     """
 
     def __init__(self, n: int, devices: tuple | None):
@@ -262,8 +271,9 @@ class _Layout:
         share = np.arange(self.process * self.per_process, (self.process + 1) * self.per_process)
         local_n = -(-len(share) // n_dev) * n_dev
         padded = np.concatenate([share, np.full(local_n - len(share), share[-1])])
-        self.real = (padded < n) & (np.arange(local_n) < len(share))
-        self.index = np.minimum(padded, n - 1)
+        real = (padded < n) & (np.arange(local_n) < len(share))
+        self.order = np.arange(local_n).reshape(-1, n_dev).T.reshape(-1)  # round-robin: row r is position order[r]
+        self.real, self.index = real[self.order], np.minimum(padded, n - 1)[self.order]
         self.trivial = devices is None
         if not self.trivial:
             self.mesh = Mesh(np.asarray(devices, dtype=object), (BALL_AXIS,))
@@ -294,7 +304,8 @@ class _Layout:
 
     def gather(self, local_host):
         """The whole stacked state (host) from this process's rows: every process's share, padding dropped."""
-        share = jax.tree.map(lambda x: np.asarray(x)[: self.per_process], local_host)
+        natural = np.argsort(self.order)  # the rows back in share order
+        share = jax.tree.map(lambda x: np.asarray(x)[natural][: self.per_process], local_host)
         if self.processes > 1:
             from jax.experimental import multihost_utils
 
@@ -333,7 +344,7 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         (``lax.map``). Results agree to rounding and the convergence tolerance.
       devices: None (one device, as without sharding), a positive integer n (the first n of
         ``jax.local_devices()``) or a list of this process's devices: the balls are sharded over
-        them (contiguous blocks over a mesh with axis ``"balls"``, padded to a multiple of their
+        them (dealt round-robin in blocks over a mesh with axis ``"balls"``, padded to a multiple of their
         count; each device runs the one-device program on its block, so the results are the
         one-device run's, bitwise as measured; one XLA compile per device). On a CPU the device
         count (one per core) must be set before the first computation
@@ -405,8 +416,12 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
             done = sum(s != "running" for s in st)
             conv = sum(s == "converged" for s in st)
             last = [int(kk) - 1 for kk in host.k]
-            per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
-                            f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
+            if n_b <= PROGRESS_BALLS_LISTED:
+                per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
+                                f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
+            else:  # a map's many balls: the ones still running, by name while they are few
+                running = [n for n, s in zip(names, st) if s == "running"]
+                per = f"{len(running)} running" + (f": {', '.join(running)}" if 0 < len(running) <= 8 else "")
             left = config.max_outer - k if done < n_b else 0
             timing = f"{format_seconds(spent)} (total {format_seconds(time.perf_counter() - t_start)})"
             if left:  # the module says why this bounds the remaining time

@@ -159,20 +159,27 @@ def test_unconverged_balls_keep_their_status_and_leave_the_boundary(full_map):
 
 
 def test_resume_after_interruption_equals_an_uninterrupted_map(inputs, full_map, tmp_path):
+    """Interrupted after its outer iteration's checkpoint, resumed: the rows of the uninterrupted map, nothing redone.
+
+    The map is one sweep (jaxpitch.sweep.run_sweep), so a resume part-way through is the sweep's
+    (tests/test_sweep.py, and through the CLI tests/test_faults.py's kill -9 test); here the map's
+    own part: its checkpoint folder, and rows rebuilt from a checkpoint equal to those of a run.
+    """
     arm, motion, cfg = inputs
 
-    def kill_after_first_row(line):
-        if "mass row 1/2 (" in line:
+    def kill_after_first(line):
+        if line.startswith("outer 1/1"):
             raise _Killed(line)
 
     with pytest.raises(_Killed):
-        ballmap.optimised_map(arm, motion, MASSES, RADII, cfg, out_dir=tmp_path, progress=kill_after_first_row)
-    assert (tmp_path / "m0" / "checkpoint.npz").is_file() and not (tmp_path / "m1").exists()
+        ballmap.optimised_map(arm, motion, MASSES, RADII, cfg, out_dir=tmp_path, progress=kill_after_first)
+    assert sorted(os.listdir(tmp_path)) == ["checkpoint.npz"]
     lines = []
     again = ballmap.optimised_map(arm, motion, MASSES, RADII, cfg, out_dir=tmp_path, resume=True,
                                   progress=lines.append)
-    assert lines[0].startswith("resuming from") and "m0" in lines[0]  # the finished row is read back
-    assert sum(line.startswith("outer 1/1") for line in lines) == 1  # only the second row is optimised
+    assert lines[0].startswith("resuming from") and "1 outer iteration(s) done" in lines[0]
+    assert not [ln for ln in lines if ln.startswith("outer ")]  # nothing optimised again
+    assert lines[-1].startswith("default: 4 balls (2 masses x 2 radii) done, 0/4 converged")
     assert len(again) == len(full_map)
     for a, b in zip(again, full_map):
         for k in ballmap.CSV_COLUMNS:
@@ -218,8 +225,8 @@ def test_quick_cli_writes_every_output(tmp_path, full_map, capsys):
     for name in ("ball_map.csv", "ball_map_initial.csv", "boundary.csv", "ball_map.png", "ball_map_initial.png",
                  "boundary.png", "ball_map.md"):
         assert (tmp_path / name).is_file() and (tmp_path / name).stat().st_size > 0, name
-    assert (tmp_path / "runs" / "default" / "m1" / "checkpoint.npz").is_file()
-    assert "4 of 4 balls did not converge" in captured.err and "mass row 2/2" in captured.out
+    assert (tmp_path / "runs" / "default" / "checkpoint.npz").is_file()
+    assert "4 of 4 balls did not converge" in captured.err and "default: 4 balls (2 masses x 2 radii) done" in captured.out
     md = (tmp_path / "ball_map.md").read_text()
     assert "max_iterations 4" in md and "not optimised 4" in md and "## Boundary radius" in md
     assert not [f for f in os.listdir(tmp_path) if ".tmp" in f]

@@ -13,9 +13,9 @@ optimised ball: Table 3, the speed margin at release, group, status), ``ball_map
 (the same, not optimised), ``boundary.csv`` (the boundary radius per mass for every map and
 its spread across initial motions), ``ball_map.png`` / ``ball_map_initial.png`` (the margin
 as colour, its zero contour, the paper's balls; one panel per initial motion),
-``boundary.png`` and ``ball_map.md``. Each mass row of each motion keeps its checkpoint
-under ``runs/<motion>/m<i>/``; ``--resume`` continues an interrupted map (finished rows are
-read back, not redone). Exit status 3 when a ball did not converge (outputs written anyway;
+``boundary.png`` and ``ball_map.md``. The balls of each motion are one sweep with its
+checkpoint in ``runs/<motion>/``; ``--resume`` continues an interrupted map from its last
+outer iteration (a finished motion is read back, not redone). Exit status 3 when a ball did not converge (outputs written anyway;
 ``--allow-unconverged``, implied by ``--quick``, exits 0).
 """
 
