@@ -225,9 +225,8 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
       progress: callable taking one line per stage (the solver table included), or None for
         none; default: INFO on the ``jaxpitch.report`` logger.
       sensitivity: compute the implicit sensitivities of the verified optima (:func:`sensitivity_entries`;
-        one compiled program: ~60 s for 8 balls at n_basis 15 on 2 busy CPU cores without the compile
-        cache, ~7 s with it); False: every ball's
-        ``sensitivity`` is ``"skipped"``.
+        one compiled program for every ball, the largest compile of the analysis); False: every
+        ball's ``sensitivity`` is ``"skipped"``.
     """
     say = progress or (lambda _s: None)
     names = list(res["names"])
