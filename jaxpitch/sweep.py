@@ -255,8 +255,8 @@ class _Layout:
     ball); index: this process's rows of the stacked balls in device order: its share, padded to
     a multiple of its device count, dealt like cards (device d gets the share's balls d, d + D,
     d + 2D, ... of D devices), so that each device's block is a like mix of the sweep (neighbours
-    in a sweep or a ball map are alike in cost; contiguous blocks gave one device the light balls
-    and the other the heavy ones); real: which rows are balls of the sweep (not padding);
+    in a sweep or a ball map are alike in cost; contiguous blocks of a mass-major map would give
+    one device the light balls and the other the heavy ones); real: which rows are balls of the sweep (not padding);
     order: the share position of each row; mesh / sharding: the 1-D mesh (axis ``"balls"``) of
     this process's devices and the ball axis split over it in blocks of equal size.
     """
