@@ -45,7 +45,7 @@ from jaxpitch.jobs.cli import (  # noqa: E402
 )
 from jaxpitch.jobs.robustness import CAPTURE_FILE  # noqa: E402
 from jaxpitch.jobs.sweep_balls import (  # noqa: E402
-    EXIT_UNCONVERGED, FULL, add_compile_cache_options, config_of, setup_compile_cache,
+    EXIT_UNCONVERGED, FULL, add_budget_options, add_compile_cache_options, budget_of, config_of, setup_compile_cache,
 )
 
 #: --quick: a 2 x 2 grid with a tiny optimiser budget (a smoke test: not converged, and says so).
@@ -86,9 +86,7 @@ def parse_args(argv=None):
     p.add_argument("--out", metavar="DIR", default=os.path.join("results", "ball_map"),
                    help="output folder (default results/ball_map/)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
-    p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
-    p.add_argument("--max-outer", type=int, metavar="N", help="outer iterations (weight renewals) at most")
-    p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
+    add_budget_options(p)
     p.add_argument("--batch", type=int, default=1, metavar="B", help="balls vmapped together (default 1)")
     add_compile_cache_options(p)
     add_parallel_options(p)
@@ -156,12 +154,9 @@ def _run(args) -> int:
         if args.grid < 2:
             raise ValueError(f"--grid: expected an integer >= 2 (points per axis), got {args.grid}")
         mode["grid"] = args.grid
-    for k in ("max_iter", "max_outer", "n_basis", "batch"):
-        v = getattr(args, k)
-        if v is not None and v < 1:
-            raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
-        if v is not None and k != "batch":
-            mode[k] = v
+    mode = budget_of(mode, args)
+    if args.batch < 1:
+        raise ValueError(f"--batch: expected a positive integer, got {args.batch}")
     masses = parse_axis(args.masses, "--masses") if args.masses else ballmap.log_grid(
         *presets.BALL_MAP_MASS_RANGE, mode["grid"])
     radii = parse_axis(args.radii, "--radii") if args.radii else ballmap.log_grid(

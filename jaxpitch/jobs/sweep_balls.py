@@ -78,9 +78,7 @@ def parse_args(argv=None):
     p.add_argument("--out", metavar="DIR", default=os.path.join("results", "sweep_balls"),
                    help="output folder (default results/sweep_balls/)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
-    p.add_argument("--max-outer", type=int, metavar="N", help="outer iterations (weight renewals) at most")
-    p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
-    p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
+    add_budget_options(p)
     p.add_argument("--animation", choices=ANIMATION_MODES, default=None,
                    help="the 3-D animation: gif (default), mp4 (and the GIF; needs ffmpeg, else a warning) or none")
     p.add_argument("--no-animation", action="store_true", help="the same as --animation none")
@@ -146,6 +144,29 @@ def _warn_envelope(name, ball):
         warnings.warn(f"--ball {name}: {key} {value:.4g} {unit} is outside the plausible {lo:g}-{hi:g} {unit} "
                       "(presets.BALL_ENVELOPE, about 2x the span of Table 2); the results may be far outside "
                       "what a human arm can do", UserWarning, stacklevel=2)
+
+
+#: The optimiser's budget a job's command line may override: its options are --max-outer, --max-iter, --n-basis.
+BUDGET_KEYS = ("max_outer", "max_iter", "n_basis")
+
+
+def add_budget_options(p) -> None:
+    """``--max-outer``, ``--max-iter`` and ``--n-basis`` (applied to a job's mode by :func:`budget_of`)."""
+    p.add_argument("--max-outer", type=int, metavar="N", help="outer iterations (weight renewals) at most")
+    p.add_argument("--max-iter", type=int, metavar="N", help="BFGS iterations per inner loop at most")
+    p.add_argument("--n-basis", type=int, metavar="K", help="cubic B-splines per joint")
+
+
+def budget_of(mode: dict, args) -> dict:
+    """``mode`` with the budget options given on the command line; ValueError naming one below 1."""
+    mode = dict(mode)
+    for k in BUDGET_KEYS:
+        v = getattr(args, k)
+        if v is not None:
+            if v < 1:
+                raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
+            mode[k] = v
+    return mode
 
 
 def add_compile_cache_options(p) -> None:
@@ -242,15 +263,9 @@ def _run(args) -> int:
     balls = build_balls(args)
     arm = default_arm()
     motion, arm, source = initial_motion(args, arm)
-    mode = dict(QUICK if args.quick else FULL)
     if args.batch < 1:
         raise ValueError(f"--batch: expected a positive integer, got {args.batch}")
-    for k in ("max_outer", "max_iter", "n_basis"):
-        v = getattr(args, k)
-        if v is not None:
-            if v < 1:
-                raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
-            mode[k] = v
+    mode = budget_of(QUICK if args.quick else FULL, args)
     config = config_of(mode, progress_every_of(args))
     allow_unconverged = args.allow_unconverged or args.quick
     out = os.path.abspath(args.out)
