@@ -172,10 +172,10 @@ def _sensitivity_entry(s) -> dict:
     }
 
 
-# One ball per call, jitted once per module (optimize.check_stationary_jit too; every array an argument, none closed over: XLA would constant-fold
-# the model, and a closure would be traced anew by every analyse): one compiled program serves any number of
-# balls, every call and, through the persistent compile cache, every run with the same settings and grid.
-# Balls one after another cost no more than vmapped on a CPU (benchmarks/README.md).
+# One ball per call, jitted once per module, as optimize.check_stationary_jit: every array an argument (a
+# closure over the model would be constant-folded by XLA and traced anew by every analyse), so one compiled
+# program serves any number of balls, every call and, through the persistent compile cache, every run with
+# the same settings and grid. Balls one after another cost no more than vmapped on a CPU (benchmarks/README.md).
 @functools.partial(jax.jit, static_argnames="settings")
 def _torques_one(arm, t, q, ball, settings):
     """The joint torques [N, N m] (N, 12) of one ball's motion (held before release, free after: eq. 1-3)."""
@@ -196,7 +196,8 @@ def _stacked(outs: list):
 def sensitivity_entries(arm, motion: Motion, balls: list, res: dict, config: OptimizeConfig, solver: dict) -> dict:
     """Per ball, the implicit sensitivities of its optimum for summary.json (:func:`jaxpitch.sensitivity.sensitivities`).
 
-    Computed, one ball after another by one compiled program, for the balls whose motion is a verified stationary point
+    Computed, one ball after another by one compiled program, for the balls whose motion is a
+    verified stationary point
     (``solver[name]["verified"]``) with a relative gradient within the sensitivities' tolerance;
     the others get status ``"skipped"`` and nulls (no derivative of a point that is not an optimum).
     The weights are the last inner loop's, held fixed (docs/model.md, "Sensitivities").
