@@ -386,9 +386,11 @@ def _finish(state: BFGSState, p, ls, settings: BFGSSettings) -> BFGSState:
         evaluations=state.evaluations + ls.n_evals,
         status=status,
         gtol=state.gtol,
-        history=jnp.where(moved, state.history.at[k + 1].set(f_new), state.history),
-        alphas=jnp.where(moved, state.alphas.at[k].set(ls.alpha), state.alphas),
-        slopes=jnp.where(moved, state.slopes.at[k].set(jnp.stack([ls.slope0, ls.slope])), state.slopes),
+        # One entry written in place (an unmoved step writes the entry back): a select over the whole
+        # history per evaluation was a copy of each array.
+        history=state.history.at[k + 1].set(jnp.where(moved, f_new, state.history[k + 1])),
+        alphas=state.alphas.at[k].set(jnp.where(moved, ls.alpha, state.alphas[k])),
+        slopes=state.slopes.at[k].set(jnp.where(moved, jnp.stack([ls.slope0, ls.slope]), state.slopes[k])),
     )
 
 
@@ -441,8 +443,7 @@ def _start_search(state: BFGSState, settings: BFGSSettings):
     # A search that cannot start (p not a descent direction, non-finite values)
     # ends the iteration with no evaluation, as in :func:`step`.
     stuck = active & search.done
-    failed = _finish(state, p, search_result(search, consts), settings)
-    state = jax.tree_util.tree_map(lambda a, b: jnp.where(stuck, a, b), failed, state)
+    state = lax.cond(stuck, lambda st: _finish(st, p, search_result(search, consts), settings), lambda st: st, state)
     return state, search, consts
 
 
@@ -462,20 +463,25 @@ def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int,
     trial = search_trial(fs.search)
     point = jnp.where(fs.started, fs.bfgs.y + trial * fs.consts.p, fs.bfgs.y)
     (f, aux), g = vg(point, args)
-    first = _initial_state(fs.bfgs.y, f, aux, g, settings, inv_hessian0, inv_hessian0_valid)
-    search = search_update(fs.search, fs.consts, trial, f, aux, g, c1=settings.c1, c2=settings.c2)
-    ended = search_finished(search, settings.ls_max_iter)
-    after = _finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings)
-    pick = lambda c, a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(c, u, v), a, b)  # noqa: E731
-    state = pick(fs.started, pick(ended, after, fs.bfgs), first)
-    new_search = (~fs.started) | ended
-    nxt_state, nxt_search, nxt_consts = _start_search(state, settings)
-    return _Flat(
-        started=jnp.ones((), bool),
-        bfgs=pick(new_search, nxt_state, state),
-        search=pick(new_search, nxt_search, search),
-        consts=pick(new_search, nxt_consts, fs.consts),
-    )
+
+    # Only the branch taken runs (a select under vmap): building the first state, finishing an
+    # iteration (the H update) and starting the next search were each computed on every
+    # evaluation and then selected, ~0.3 ms per evaluation of small kernels on a CPU.
+    def first(_):
+        return _start_search(_initial_state(fs.bfgs.y, f, aux, g, settings, inv_hessian0, inv_hessian0_valid),
+                             settings)
+
+    def trial_made(_):
+        search = search_update(fs.search, fs.consts, trial, f, aux, g, c1=settings.c1, c2=settings.c2)
+
+        def ended(_):
+            return _start_search(_finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings), settings)
+
+        return lax.cond(search_finished(search, settings.ls_max_iter), ended,
+                        lambda _: (fs.bfgs, search, fs.consts), None)
+
+    state, search, consts = lax.cond(fs.started, trial_made, first, None)
+    return _Flat(started=jnp.ones((), bool), bfgs=state, search=search, consts=consts)
 
 
 def terminate(state: BFGSState, settings: BFGSSettings) -> jax.Array:
