@@ -249,6 +249,18 @@ def hinge2(x, s: float = 0.0):
     return jnp.where(xp < s, xp**3 / (3 * s), xp**2 - s * xp + s**2 / 3)
 
 
+def _limited_rows(thresholds: np.ndarray):
+    """The joints with a finite torque threshold, as a slice when they are contiguous (else an index array).
+
+    A slice's reverse mode is a pad that XLA fuses; an index array is a gather, whose transpose XLA:CPU
+    runs as a scatter loop (a profile of the sweep showed four such loops per value + gradient).
+    """
+    idx = np.flatnonzero(np.isfinite(thresholds))
+    if idx.size and np.all(np.diff(idx) == 1):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
 def terms(arm, motion: Motion, ball, settings: "ObjectiveSettings | None" = None) -> Terms:
     """The five terms of eq. (4) for one motion and one ball (unweighted)."""
     return terms_of_arm(arm, *_trunk_and_arm(arm, motion), ball, settings)
@@ -278,6 +290,11 @@ def terms_of_arm(arm, trunk: TrunkMotion, t, qa, ball, settings: "ObjectiveSetti
     """
     dt = t[1] - t[0]
     out = arm_newton_euler(arm, trunk, qa[:, 0], qa[:, 1], qa[:, 2], ball)
+    # The torques and the ball's velocity are materialised once for every term that reads them: without
+    # the barrier XLA fuses their ~100 operations per sample into each consumer and computes them again
+    # there (without it the value + gradient compiled 15-25 % and ran ~5 % slower; benchmarks/README.md).
+    out = out._replace(**dict(zip(("tau_free", "tau_ball", "ball_velocity"), jax.lax.optimization_barrier(
+        (out.tau_free, out.tau_ball, out.ball_velocity)))))
     rel = smooth_release(t, out.ball_velocity)
     free, held = out.tau_free[ARM], out.tau_free[ARM] + out.tau_ball[ARM]
     r_free = derivatives(out.tau_free[ARM], dt, axis=-1)[0]
@@ -287,11 +304,11 @@ def terms_of_arm(arm, trunk: TrunkMotion, t, qa, ball, settings: "ObjectiveSetti
     on_speed, on_deg, on_tau = s.penalty_onset
     on_deg = float(np.deg2rad(on_deg))
     thr = np.asarray(TORQUE_THRESHOLDS)
-    lim = np.isfinite(thr)
+    rows = _limited_rows(thr)
 
     def over(tau):  # sum over the limited joints of the squared excess of |tau| over its threshold
-        th = thr[lim][:, None]
-        return jnp.sum(hinge2(tau[lim] - th, on_tau) + hinge2(-tau[lim] - th, on_tau), axis=0)
+        th, lim = thr[rows][:, None], tau[rows]
+        return jnp.sum(hinge2(lim - th, on_tau) + hinge2(-lim - th, on_tau), axis=0)
 
     j0 = _split_integral(jnp.sum(held**2, axis=0), jnp.sum(free**2, axis=0), rel.time, t, dt)
     j1 = _split_integral(jnp.sum(r_held**2, axis=0), jnp.sum(r_free**2, axis=0), rel.time, t, dt)

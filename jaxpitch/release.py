@@ -225,7 +225,8 @@ def smooth_release(t, vel_t) -> SmoothRelease:
             step = jnp.clip(jnp.where(ok, g / jnp.where(ok, dg, 1.0), 0.0), -1.0, 1.0)
             return jnp.clip(u - step, lo, hi)
 
-        u = jax.lax.fori_loop(0, _NEWTON_STEPS, body, jax.lax.stop_gradient(u0))
+        # unrolled: 8 scalar steps, cheaper as straight-line code than as an XLA loop (~2 % of a value + gradient)
+        u = jax.lax.fori_loop(0, _NEWTON_STEPS, body, jax.lax.stop_gradient(u0), unroll=True)
         return jax.lax.stop_gradient(u)
 
     # where V_z turns downward: V_z = 0 inside [c - 4, c + 1]
