@@ -39,11 +39,12 @@ the partitioned program's arithmetic differently (measured, jaxlib 0.10.2 on a C
 E agrees, dE/dy differs by 1e-12 relative at the first evaluation) and BFGS
 amplifies that (1e-6 apart after 16 iterations; a full run may end in another local
 optimum, docs/model.md "Convergence"), while the one-device program on every
-device gives the one-device run's results bitwise. The price: an executable is
-bound to its device, so XLA compiles the program once per device (in parallel
-threads; XLA:CPU already spreads one compilation over the cores, so on a CPU the
-compile time grows with the device count; the jobs' persistent compile cache keeps
-every copy for the next run, and on GPUs it serves one copy to every device). Across processes
+device gives the one-device run's results bitwise. An executable is bound to its
+device (and the compile cache's key names the device on a CPU), so XLA compiles the
+program once, for the first device, and every other device gets that executable
+serialised and loaded onto it (:func:`_retargeted`, ~0.2 s instead of a compile;
+results bitwise the same, tests/test_parallel.py); where loading fails, each device
+compiles its own copy (in parallel threads). Across processes
 each process optimises its contiguous share of the balls on its local devices;
 after every outer iteration the states are gathered
 (:func:`jax.experimental.multihost_utils.process_allgather`, over JAX's CPU
@@ -172,13 +173,47 @@ _CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 PROGRESS_BALLS_LISTED = 16
 
 
+def _retargeted(compiled, device):
+    """``compiled`` (a one-device :class:`jax.stages.Compiled`) loaded onto ``device``, or None if it cannot be.
+
+    XLA:CPU binds an executable to its device, and the compile cache's key includes the device, so
+    each device would compile the same program again (~5 s here). The machine code is the same for
+    every device of a backend: the executable is serialised (``jax.experimental.serialize_executable``)
+    and loaded with its device replaced (~0.2 s; results bitwise those of the original, tested in
+    tests/test_parallel.py). Any failure (another JAX's internals) returns None: compile instead.
+    """
+    try:
+        import io
+
+        from jax.experimental import serialize_executable as se
+
+        from jax._src.compiler import get_compile_options
+
+        payload, in_tree, out_tree = se.serialize(compiled)
+        options = get_compile_options(1, 1, device_assignment=np.asarray([[device]], dtype=object),
+                                      backend=device.client)
+
+        class _Unpickler(se._JaxPjrtUnpickler):  # the executable and every device of the payload -> ``device``
+            def persistent_load(self, pid):
+                if pid[0] == "exec":
+                    return self.backend.deserialize_executable(pid[1], self.execution_devices, options)
+                return device if pid[0] == "device" else super().persistent_load(pid)
+
+        unloaded, args_info_flat, no_kwargs = _Unpickler(io.BytesIO(payload), device.client, [device]).load()
+        loaded = unloaded.load()
+        return jax.stages.Compiled(loaded, [], in_tree.unflatten(args_info_flat), out_tree, no_kwargs=no_kwargs)
+    except Exception as e:  # noqa: BLE001  (any failure: compile as before)
+        logger.debug("could not load the compiled sweep step onto %s (%s: %s); compiling it", device, type(e).__name__, e)
+        return None
+
+
 def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say, devices):
     """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
-    From memory, or compiled now: lowered one after another, XLA's compilations in parallel
-    threads (one per device: an executable is bound to its device; XLA compiles the same program
-    for each). Compiling says so before and after (with the duration: tracing and XLA, and
-    whether XLA's program came from the persistent compile cache).
+    From memory, or compiled now: lowered one after another; XLA compiles the program once, for the
+    first device, and the other devices get that executable loaded onto them (:func:`_retargeted`;
+    where that fails, XLA compiles for them in parallel threads). Compiling says so before and after
+    (with the duration: tracing and XLA, and whether XLA's program came from the persistent compile cache).
     """
     keys = []
     for args, dev in zip(per_device, devices):
@@ -189,8 +224,15 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         n_dev = "" if len(per_device) == 1 else f" for {len(per_device)} devices"
         say(f"compiling the optimiser{n_dev} (once per settings)...")
         t0 = time.perf_counter()
-        lowered = {i: _sweep_step.lower(*per_device[i], config=config, batch=batch, labels=labels) for i in missing}
-        t1 = time.perf_counter()
+        tracing = 0.0
+
+        def lower(i):
+            nonlocal tracing
+            start = time.perf_counter()
+            out = _sweep_step.lower(*per_device[i], config=config, batch=batch, labels=labels)
+            tracing += time.perf_counter() - start
+            return out
+
         hits = []
 
         def on_event(event, **_kw):
@@ -199,19 +241,29 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
 
         jax.monitoring.register_event_listener(on_event)
         try:
-            if len(missing) == 1:
-                compiled = {missing[0]: lowered[missing[0]].compile()}
-            else:
+            first = missing[0]
+            compiled = {first: lower(first).compile()}
+            for i in missing[1:]:
+                moved = None if devices[i] is None else _retargeted(compiled[first], devices[i])
+                if moved is not None:
+                    compiled[i] = moved
+                    logger.debug("loaded the compiled sweep step onto %s (compiled for %s)", devices[i], devices[first])
+            rest = [i for i in missing[1:] if i not in compiled]
+            if len(rest) == 1:
+                compiled[rest[0]] = lower(rest[0]).compile()
+            elif rest:
                 from concurrent.futures import ThreadPoolExecutor
 
-                with ThreadPoolExecutor(len(missing)) as pool:
-                    compiled = dict(zip(missing, pool.map(lambda i: lowered[i].compile(), missing)))
+                lowered = {i: lower(i) for i in rest}
+                with ThreadPoolExecutor(len(rest)) as pool:
+                    compiled.update(zip(rest, pool.map(lambda i: lowered[i].compile(), rest)))
         finally:
             jax.monitoring.unregister_event_listener(on_event)
         t2 = time.perf_counter()
-        cached = "" if not hits else (", from the persistent compile cache)" if len(hits) >= len(missing)
-                                       else f", {len(hits)} of {len(missing)} from the persistent compile cache)")
-        say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {t1 - t0:.1f} s, XLA {t2 - t1:.1f} s"
+        n_xla = 1 + len(rest)  # programs XLA compiled (or read from the cache); the others were loaded
+        cached = "" if not hits else (", from the persistent compile cache)" if len(hits) >= n_xla
+                                       else f", {len(hits)} of {n_xla} from the persistent compile cache)")
+        say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {tracing:.1f} s, XLA {t2 - t0 - tracing:.1f} s"
             + (cached or ")"))
         for i in missing:
             _COMPILED[keys[i]] = compiled[i]
@@ -346,7 +398,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         ``jax.local_devices()``) or a list of this process's devices: the balls are sharded over
         them (dealt round-robin in blocks over a mesh with axis ``"balls"``, padded to a multiple of their
         count; each device runs the one-device program on its block, so the results are the
-        one-device run's, bitwise as measured; one XLA compile per device). On a CPU the device
+        one-device run's, bitwise as measured; XLA compiles once, the other devices load that
+        executable). On a CPU the device
         count (one per core) must be set before the first computation
         (``jax.config.update("jax_num_cpu_devices", n)``; the jobs' ``--devices``). Under
         ``jax.distributed`` (``jax.process_count() > 1``) every process calls this with the same

@@ -45,6 +45,16 @@ WORKER = textwrap.dedent('''
 
     spec = json.loads(sys.argv[1])
     par = setup_parallel(argparse.Namespace(**spec["parallel"]))  # before any computation
+    import logging
+
+    class Record(logging.Handler):  # how each device got its program (jaxpitch.sweep's debug lines)
+        lines = []
+
+        def emit(self, record):
+            Record.lines.append(record.getMessage())
+
+    logging.getLogger("jaxpitch.sweep").addHandler(Record())
+    logging.getLogger("jaxpitch.sweep").setLevel(logging.DEBUG)
     import numpy as np
     from jaxpitch import bfgs
     from jaxpitch.balls import BALLS
@@ -73,6 +83,12 @@ WORKER = textwrap.dedent('''
 
     for label, devices, out_dir in spec["runs"]:
         save(label, run_sweep(arm, motion, balls, cfg, progress=None, devices=devices, out_dir=out_dir))
+    if spec.get("compile_each"):  # the fallback: each device compiles the program itself
+        import jaxpitch.sweep as sweep_module
+
+        sweep_module._COMPILED.clear()
+        sweep_module._retargeted = lambda compiled, device: None
+        save("each", run_sweep(arm, motion, balls, cfg, progress=None, devices=spec["compile_each"]))
     if spec.get("resume"):  # interrupted on one layout, resumed on another (the checkpoint is the gathered state)
         first, then, out_dir = spec["resume"]
         try:
@@ -81,7 +97,9 @@ WORKER = textwrap.dedent('''
             pass
         save("resumed", run_sweep(arm, motion, balls, cfg, progress=None, devices=then, out_dir=out_dir, resume=True))
     print(json.dumps({"process": par.process, "processes": par.processes, "devices": par.devices,
-                      "local": [str(d) for d in jax.local_devices()], "all": len(jax.devices())}))
+                      "local": [str(d) for d in jax.local_devices()], "all": len(jax.devices()),
+                      "loaded": [m for m in Record.lines if m.startswith("loaded the compiled")],
+                      "not_loaded": [m for m in Record.lines if m.startswith("could not load")]}))
 ''')
 
 
@@ -115,11 +133,12 @@ def assert_same(got, ref, what):
 
 @pytest.fixture(scope="module")
 def two_devices(tmp_path_factory):
-    """One process with 2 CPU devices: the one-device program (reference), the balls over 2 devices, and a run
+    """One process with 2 CPU devices: the one-device program (reference), the balls over 2 devices (XLA compiles
+    once, the executable is loaded onto the second device), the same with each device compiling, and a run
     interrupted on 2 devices and resumed on one."""
     tmp = tmp_path_factory.mktemp("two_devices")
     spec = {"parallel": {"devices": 2, "processes": None, "coordinator": None, "process_id": None},
-            "runs": [["one", None, None], ["two", 2, None]], "resume": [2, None, str(tmp)]}
+            "runs": [["one", None, None], ["two", 2, None]], "compile_each": 2, "resume": [2, None, str(tmp)]}
     p = subprocess.run(_worker(tmp, spec), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     info = json.loads(p.stdout.strip().splitlines()[-1])
@@ -133,6 +152,19 @@ def test_two_cpu_devices_equal_one_device(two_devices):
     assert set(ref["status"].tolist()) != {-1} and np.all(ref["iterations"] > 0)  # the runs did work
     assert not np.allclose(ref["q"][0], ref["q"][2])  # the balls really differ (a wrong gather would show)
     assert_same(_load(tmp / "two.npz"), ref, "3 balls over 2 devices")
+    # XLA compiled the step once: the second device ran that executable, loaded onto it (jaxpitch.sweep._retargeted)
+    assert info["not_loaded"] == [] and len(info["loaded"]) == 1, info
+    assert f"onto {info['local'][1]} " in info["loaded"][0], info
+    assert_same(_load(tmp / "each.npz"), ref, "3 balls over 2 devices, each device compiling the step")
+
+
+def test_an_executable_that_cannot_be_moved_is_compiled_instead():
+    """_retargeted answers None (compile instead) for anything it cannot load onto a device."""
+    import jax
+
+    from jaxpitch.sweep import _retargeted
+
+    assert _retargeted(object(), jax.devices()[0]) is None
 
 
 def test_a_checkpoint_resumes_on_another_device_count(two_devices):
