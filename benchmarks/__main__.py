@@ -503,6 +503,9 @@ def goals(sections: dict, cfg: Config) -> list[dict]:
     t1 = _fig(sections, "objective", "value_and_grad_1_ball")
     tb = _fig(sections, "objective", f"value_and_grad_{cfg.n_balls}_balls_vmapped")
     add("objective value+gradient, 1 ball <= 1 ms", None if t1 is None else 1e3 * t1, 1.0, "<=", "ms")
+    t_loop = _fig(sections, "objective", "value_and_grad_1_ball_in_loop")
+    add("objective value+gradient inside a compiled loop (what the optimiser pays), 1 ball <= 0.3 ms (issue 17)",
+        None if t_loop is None else 1e3 * t_loop, 0.3, "<=", "ms")
     pin_both = _fig(sections, "peers", "pinocchio_rnea_plus_derivatives_loop")
     pin_der = _fig(sections, "peers", "pinocchio_rnea_derivatives_loop")
     pin_skip = sections.get("peers", {}).get("figures", {}).get("pinocchio_rnea_plus_derivatives_loop", {}).get("skipped")

@@ -85,6 +85,23 @@ def _loss(y, args):
 value_and_grad_1 = jax.jit(jax.value_and_grad(_loss))
 #: The same, vmapped: (Y (B, n), stacked ObjectiveArgs) -> (E (B,), grad (B, n)).
 value_and_grad_batch = jax.jit(jax.vmap(jax.value_and_grad(_loss)))
+#: Evaluations per call of :func:`value_and_grad_in_loop`.
+IN_LOOP_EVALUATIONS = 50
+
+
+@jax.jit
+def value_and_grad_in_loop(y, args):
+    """``IN_LOOP_EVALUATIONS`` value + gradient evaluations in one compiled ``lax.fori_loop``: what an
+    evaluation costs inside the optimiser's loop, with no Python dispatch per call. Each evaluation
+    starts from the previous point moved by 1e-12 of its gradient (so none can be hoisted) and keeps
+    the aux (as BFGS does); returns the summed values and the last point."""
+
+    def body(_, carry):
+        point, total = carry
+        (e, aux), g = jax.value_and_grad(objective, has_aux=True)(point, args)
+        return point - 1e-12 * g, total + e + 0.0 * jnp.sum(aux.peak_torque)
+
+    return jax.lax.fori_loop(0, IN_LOOP_EVALUATIONS, body, (y, jnp.zeros((), y.dtype)))
 
 
 def hlo_lines(fn, *args) -> int:
@@ -107,6 +124,9 @@ def run_objective(repeats: int = 50, n_balls: int = 8, steps: int | None = None,
     args = setup_args(names[: len(BALL_NAMES)], motion, settings)
     y1 = sample_y(args[0])
     one = measure(value_and_grad_1, y1, args[0], repeats=repeats)
+    loop = measure(value_and_grad_in_loop, y1, args[0], repeats=max(1, repeats // 5), warmup=2)
+    loop.update({k: loop[k] / IN_LOOP_EVALUATIONS for k in ("median_s", "min_s", "max_s")},
+                evaluations_per_call=IN_LOOP_EVALUATIONS, note="per evaluation, inside one compiled loop")
     ys, stacked = batch_inputs(args, n_balls)
     many = measure(value_and_grad_batch, ys, stacked, repeats=repeats)
     n_t = int(motion.t.shape[0])
@@ -117,6 +137,7 @@ def run_objective(repeats: int = 50, n_balls: int = 8, steps: int | None = None,
         many["hlo_lines"] = hlo_lines(value_and_grad_batch, ys, stacked)
     return {
         "value_and_grad_1_ball": one,
+        "value_and_grad_1_ball_in_loop": loop,
         f"value_and_grad_{n_balls}_balls_vmapped": many,
         "derived": {
             f"cost_ratio_{n_balls}_vs_1": many["median_s"] / one["median_s"],

@@ -27,7 +27,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPECTED = {
     "dynamics": {"trace_value", "trace_value_and_grad", "rnea_value", "rnea_value_and_grad", "arm_value",
                  "arm_value_and_grad"},
-    "objective": {"value_and_grad_1_ball", "value_and_grad_2_balls_vmapped"},
+    "objective": {"value_and_grad_1_ball", "value_and_grad_1_ball_in_loop", "value_and_grad_2_balls_vmapped"},
     "optimizer": {"bfgs_1_ball_to_convergence", "bfgs_iteration_1_ball", "bfgs_2_balls_vmapped_to_convergence",
                   "bfgs_iteration_2_balls_vmapped", "sweep_total_including_compile", "sweep_compile",
                   "sweep_run_excluding_compile"},
@@ -41,7 +41,7 @@ EXPECTED = {
                "ipopt_lbfgs_1_ball", "ipopt_exact_2_balls", "ipopt_lbfgs_2_balls"},
 }
 #: Goals: 6 of speed, 2 of memory, 3 of the CasADi peer.
-N_GOALS = 11
+N_GOALS = 12
 
 
 def _finite(x):
