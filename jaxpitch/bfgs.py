@@ -466,7 +466,8 @@ def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int,
 
     # Only the branch taken runs (a select under vmap): building the first state, finishing an
     # iteration (the H update) and starting the next search were each computed on every
-    # evaluation and then selected, ~0.3 ms per evaluation of small kernels on a CPU.
+    # evaluation and then selected: ~0.2 ms of small kernels per evaluation of a one-ball
+    # minimize on 2 CPU cores (benchmarks/README.md).
     def first(_):
         return _start_search(_initial_state(fs.bfgs.y, f, aux, g, settings, inv_hessian0, inv_hessian0_valid),
                              settings)

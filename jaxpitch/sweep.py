@@ -210,9 +210,9 @@ def _retargeted(compiled, device):
 def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say, devices):
     """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
-    From memory, or compiled now: lowered one after another; XLA compiles the program once, for the
-    first device, and the other devices get that executable loaded onto them (:func:`_retargeted`;
-    where that fails, XLA compiles for them in parallel threads). Compiling says so before and after
+    From memory, or compiled now: lowered and compiled by XLA once, for the first device; the other
+    devices get that executable loaded onto them (:func:`_retargeted`; where that fails, the program
+    is lowered for each of them and XLA compiles those in parallel threads). Compiling says so before and after
     (with the duration: tracing and XLA, and whether XLA's program came from the persistent compile cache).
     """
     keys = []
