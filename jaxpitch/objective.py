@@ -293,8 +293,8 @@ def terms_of_arm(arm, trunk: TrunkMotion, t, qa, ball, settings: "ObjectiveSetti
     # The torques and the ball's velocity are materialised once for every term that reads them: without
     # the barrier XLA fuses their ~100 operations per sample into each consumer and computes them again
     # there (without it the value + gradient compiled 15-25 % and ran ~5 % slower; benchmarks/README.md).
-    out = out._replace(**dict(zip(("tau_free", "tau_ball", "ball_velocity"), jax.lax.optimization_barrier(
-        (out.tau_free, out.tau_ball, out.ball_velocity)))))
+    tau_free, tau_ball, ball_velocity = jax.lax.optimization_barrier((out.tau_free, out.tau_ball, out.ball_velocity))
+    out = out._replace(tau_free=tau_free, tau_ball=tau_ball, ball_velocity=ball_velocity)
     rel = smooth_release(t, out.ball_velocity)
     free, held = out.tau_free[ARM], out.tau_free[ARM] + out.tau_ball[ARM]
     r_free = derivatives(out.tau_free[ARM], dt, axis=-1)[0]

@@ -59,6 +59,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import io
 import logging
 import os
 import time
@@ -169,8 +170,10 @@ _CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 
 #: Up to this many balls, each outer iteration's progress line lists every ball (status, BFGS iterations,
-#: motion change); above it (a ball map), how many still run, and their names once 8 or fewer are left.
+#: motion change); above it (a ball map), how many still run, and their names once
+#: PROGRESS_RUNNING_NAMED or fewer are left.
 PROGRESS_BALLS_LISTED = 16
+PROGRESS_RUNNING_NAMED = 8
 
 
 def _retargeted(compiled, device):
@@ -183,8 +186,6 @@ def _retargeted(compiled, device):
     tests/test_parallel.py). Any failure (another JAX's internals) returns None: compile instead.
     """
     try:
-        import io
-
         from jax.experimental import serialize_executable as se
 
         from jax._src.compiler import get_compile_options
@@ -203,7 +204,8 @@ def _retargeted(compiled, device):
         loaded = unloaded.load()
         return jax.stages.Compiled(loaded, [], in_tree.unflatten(args_info_flat), out_tree, no_kwargs=no_kwargs)
     except Exception as e:  # noqa: BLE001  (any failure: compile as before)
-        logger.debug("could not load the compiled sweep step onto %s (%s: %s); compiling it", device, type(e).__name__, e)
+        logger.debug("could not load the compiled sweep step onto %s (%s: %s); compiling it", device,
+                     type(e).__name__, e)
         return None
 
 
@@ -263,7 +265,8 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         n_xla = 1 + len(rest)  # programs XLA compiled (or read from the cache); the others were loaded
         cached = "" if not hits else (", from the persistent compile cache)" if len(hits) >= n_xla
                                        else f", {len(hits)} of {n_xla} from the persistent compile cache)")
-        say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {tracing:.1f} s, XLA {t2 - t0 - tracing:.1f} s"
+        say(f"compiled the optimiser in {format_seconds(t2 - t0)} (tracing {tracing:.1f} s, "
+            f"XLA {t2 - t0 - tracing:.1f} s"
             + (cached or ")"))
         for i in missing:
             _COMPILED[keys[i]] = compiled[i]
@@ -474,7 +477,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
                                 f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
             else:  # a map's many balls: the ones still running, by name while they are few
                 running = [n for n, s in zip(names, st) if s == "running"]
-                per = f"{len(running)} running" + (f": {', '.join(running)}" if 0 < len(running) <= 8 else "")
+                named = 0 < len(running) <= PROGRESS_RUNNING_NAMED
+                per = f"{len(running)} running" + (f": {', '.join(running)}" if named else "")
             left = config.max_outer - k if done < n_b else 0
             timing = f"{format_seconds(spent)} (total {format_seconds(time.perf_counter() - t_start)})"
             if left:  # the module says why this bounds the remaining time
