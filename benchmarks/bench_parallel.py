@@ -204,11 +204,13 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
         base = figs[f"sweep_{devices[0]}_devices"]
         derived = {}
         ev = np.asarray(runs[devices[0]][0]["evaluations_per_outer"])  # (balls, outer): the work, ball by ball
-        for n in devices[1:]:  # the best speedup n devices allow with these balls dealt round-robin (load balance)
+        for n in devices[1:]:  # the best speedup n devices allow with this work (load balance)
             pad = -(-len(ev) // n) * n - len(ev)
             padded = np.concatenate([ev, np.zeros((pad, ev.shape[1]))])
-            blocks = np.stack([padded[d::n].sum(axis=0) for d in range(n)])  # (device, outer): run_sweep's layout
-            derived[f"balance_bound_{n}_devices"] = float(ev.sum() / blocks.max(axis=0).sum())
+            blocks = np.stack([padded[d::n].sum(axis=0) for d in range(n)])  # (device, outer): dealt round-robin
+            derived[f"barrier_bound_{n}_devices"] = float(ev.sum() / blocks.max(axis=0).sum())  # a barrier per outer
+            # any schedule: no better than n devices all busy, nor than the longest ball's chain of outer iterations
+            derived[f"balance_bound_{n}_devices"] = float(ev.sum() / max(ev.sum() / n, ev.sum(axis=1).max()))
         for n in devices[1:]:
             f = figs[f"sweep_{n}_devices"]
             derived[f"speedup_run_{n}_vs_{devices[0]}"] = base["run"]["median_s"] / f["run"]["median_s"]

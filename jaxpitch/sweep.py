@@ -27,26 +27,35 @@ iterations: golf and basketball at the main job's settings take 6.9, 0.85, 0.12,
 0.03, 0.02, 0.01 s on 2 CPU cores), so it is written ``ETA <= ...``; balls usually
 converge long before ``max_outer``, so it is often far above the time left.
 
-Parallel (``devices=``, and every process of a ``jax.distributed`` run): the ball
-axis is padded to a multiple of the device count (the padding repeats the last
-ball, starts as finished and is dropped) and dealt round-robin (device d gets balls d,
-d + D, ...: neighbours in a sweep or a map are alike in cost) in equal blocks over a 1-D
-:class:`jax.sharding.Mesh` of the devices with axis ``"balls"`` (the state is one
-``jax.Array`` with a ``NamedSharding``); each device runs the one-device program on
-its block, all dispatched before any is waited for, so the devices run at once.
+Parallel, one process (``devices=``): every ball's outer iterations are tasks queued to the
+devices; a device that finishes its task takes the next at once, so no device waits at the end
+of an outer iteration for the slowest ball of another. The queue's order is longest first: balls
+not started, then the most evaluations in their last outer iteration (:func:`_priority`), which
+starts the chain of a hard ball early (on the default 64-ball map one ball needs 16 % of all
+evaluations in 12 outer iterations of 3000 BFGS iterations; with a barrier after every outer
+iteration the other device idled for 30 s while it ran alone, 129 s -> 107 s end to end). A task
+is the one-device program on a block of its ball and a finished copy (:func:`_run_queue`), so
+each ball's result is the one-device run's, bitwise as measured (tests/test_parallel.py). The
+progress line of outer iteration k, and the checkpoint (each ball's latest state, whatever its own
+outer iteration), come when every ball still running has done k.
 Not one SPMD program (``jax.shard_map`` over the mesh, tried first): XLA compiles
 the partitioned program's arithmetic differently (measured, jaxlib 0.10.2 on a CPU:
 E agrees, dE/dy differs by 1e-12 relative at the first evaluation) and BFGS
 amplifies that (1e-6 apart after 16 iterations; a full run may end in another local
-optimum, docs/model.md "Convergence"), while the one-device program on every
-device gives the one-device run's results bitwise. An executable is bound to its
+optimum, docs/model.md "Convergence"). An executable is bound to its
 device (and the compile cache's key names the device on a CPU), so XLA compiles the
 program once, for the first device, and every other device gets that executable
 serialised and loaded onto it (:func:`_retargeted`, ~0.2 s instead of a compile;
 results bitwise the same, tests/test_parallel.py); where loading fails, each device
-compiles its own copy (in parallel threads). Across processes
-each process optimises its contiguous share of the balls on its local devices;
-after every outer iteration the states are gathered
+compiles its own copy (in parallel threads).
+
+Across processes (``jax.distributed``) the ball axis is padded to a multiple of the device count
+(the padding repeats the last ball, starts as finished and is dropped); each process optimises
+its contiguous share of the balls, dealt round-robin (device d gets balls d, d + D, ...:
+neighbours in a sweep or a map are alike in cost) in equal blocks over a 1-D
+:class:`jax.sharding.Mesh` of its devices with axis ``"balls"`` (the state is one ``jax.Array``
+with a ``NamedSharding``), each device running the one-device program on its block; after every
+outer iteration the states are gathered
 (:func:`jax.experimental.multihost_utils.process_allgather`, over JAX's CPU
 collectives, gloo, or NCCL on GPUs), so every process takes the same loop decisions
 and holds the whole result; process 0 alone reads and writes the checkpoint and
@@ -133,7 +142,10 @@ def _checkpoint_state(path, key, like, resume, progress):
         _set_aside(path, "corrupt", progress, f"does not hold a sweep state ({e})")
         return None
     if progress:
-        progress(f"resuming from {path}: {int(np.max(np.asarray(state.k)))} outer iteration(s) done")
+        k = np.asarray(state.k)  # per ball: finished balls stop early, and the devices' queue lets balls run ahead
+        done = (f"{int(k.min())}-{int(k.max())} outer iterations" if k.min() != k.max()
+                else f"{int(k.max())} outer iteration(s)")
+        progress(f"resuming from {path}: {done} done")
     return state
 
 
@@ -278,6 +290,122 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
     return out
 
 
+
+def _progress_line(host, names, config: OptimizeConfig, k: int, spent: float, total: float) -> str:
+    """The progress line after outer iteration ``k`` (every ball still running has done ``k``); times in s."""
+    n_b = len(names)
+    st = [status_name(s) for s in host.status]
+    done = sum(s != "running" for s in st)
+    conv = sum(s == "converged" for s in st)
+    last = [int(kk) - 1 for kk in host.k]
+    if n_b <= PROGRESS_BALLS_LISTED:
+        per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
+                        f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
+    else:  # a map's many balls: the ones still running, by name while they are few
+        running = [n for n, s in zip(names, st) if s == "running"]
+        named = 0 < len(running) <= PROGRESS_RUNNING_NAMED
+        per = f"{len(running)} running" + (f": {', '.join(running)}" if named else "")
+    left = config.max_outer - k if done < n_b else 0
+    timing = f"{format_seconds(spent)} (total {format_seconds(total)})"
+    if left:  # the module says why this bounds the remaining time
+        timing += (f", ETA <= {format_seconds(left * spent)} "
+                   f"({left} more outer iteration{'s' if left > 1 else ''} at most)")
+    return f"outer {k}/{config.max_outer}: {done}/{n_b} done ({conv} converged); {per}; {timing}"
+
+
+#: How often the queue looks for a device that has finished its task [s] (a task takes 10 ms to a minute).
+_POLL_S = 0.002
+
+
+def _priority(host, b: int) -> float:
+    """The queue's order (lowest first): balls not yet started, then the most evaluations in their last outer iteration.
+
+    Longest task first (Graham 1969, LPT): the last outer iteration's cost predicts the next one's, and
+    a ball that needs many evaluations usually needs many outer iterations, so its chain starts early
+    and the other devices fill in around it (on the default map: the makespan of 2 devices 159.7k
+    evaluations with a barrier after every outer iteration, 138.6k with this order = half the total).
+    """
+    k = int(host.k[b])
+    return -np.inf if k == 0 else -float(host.evaluations[b, k - 1])
+
+
+def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConfig, batch: int, labels, say,
+               progress, path, key, names):
+    """Every ball's outer iterations as tasks queued to ``devices``: the finished stacked host state.
+
+    A task is one outer iteration of up to ``batch`` balls on one device, with the one-device
+    program: ``_sweep_step`` over a block of 2 ``batch`` entries, the task's balls and finished
+    copies that it skips (its ``lax.map`` then stays a loop of two groups, as in the one-device
+    program over all balls; XLA inlines a loop of one and rounds differently: 2e-8 relative in q at
+    ``--xla_backend_optimization_level=0``). With ``batch=1`` each ball's result is bitwise that of the
+    one-device run (tests/test_parallel.py); with ``batch > 1`` a ball's vmapped group differs from
+    the one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``. A device that finishes
+    gets the next task at once: no device waits for the others at the end of an outer iteration.
+    The order is :func:`_priority`. When every ball still running has done outer iteration k
+    (or none runs), the checkpoint (each ball's latest state, whatever its own k) is written and
+    the progress line of outer iteration k is reported (its time: since the previous line).
+    """
+    host = jax.tree.map(np.array, host)  # writable: each finished task writes its balls' rows
+    balls_host = jax.device_get(stacked)
+    n_b = len(names)
+    fixed = [(jax.device_put(arm, d), jax.device_put(motion.t, d)) for d in devices]
+
+    slots = 2 * batch  # a loop of two groups, as in the one-device program (a loop of one is inlined: other rounding)
+
+    def group_args(i, group):
+        rows = np.asarray(list(group) + [group[0]] * (slots - len(group)))
+        st = jax.tree.map(lambda x: x[rows], host)
+        st = st._replace(status=np.where(np.arange(slots) < len(group), st.status, _PAD_STATUS).astype(st.status.dtype))
+        bl = jax.tree.map(lambda x: x[rows], balls_host)
+        return (*fixed[i], jax.device_put(st, devices[i]), jax.device_put(bl, devices[i]))
+
+    running = [b for b in range(n_b) if host.status[b] == RUNNING]
+    first = running[:batch]
+    step = _compiled_steps([group_args(i, first) for i in range(len(devices))], config, batch, labels, say,
+                           list(devices))
+    t_start = t_line = time.perf_counter()
+    pending, in_flight = list(running), {}
+    reported = int(min(host.k[b] for b in running))
+
+    def report():
+        nonlocal reported, t_line
+        left = [int(host.k[b]) for b in range(n_b) if host.status[b] == RUNNING]
+        k = min(left) if left else int(np.max(host.k))
+        if k <= reported and left:
+            return
+        reported = k
+        if config.progress_every > 0:
+            jax.effects_barrier()  # the inner lines so far before the summary
+        if path is not None:
+            atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
+            logger.debug(f"checkpoint written: {path}")
+        now = time.perf_counter()
+        if progress:
+            progress(_progress_line(host, names, config, k, now - t_line, now - t_start))
+        t_line = now
+
+    while pending or in_flight:
+        for i in range(len(devices)):
+            if i not in in_flight and pending:
+                pending.sort(key=lambda b: (_priority(host, b), b))
+                group, pending = pending[:batch], pending[batch:]
+                in_flight[i] = (group, step[i](*group_args(i, group)))
+        finished = [i for i, (_, out) in in_flight.items() if all(x.is_ready() for x in jax.tree.leaves(out))]
+        if not finished:
+            time.sleep(_POLL_S)
+            continue
+        for i in finished:
+            group, out = in_flight.pop(i)
+            got = jax.device_get(out)
+            for j, b in enumerate(group):
+                for dst, src in zip(jax.tree.leaves(host), jax.tree.leaves(got)):
+                    dst[b] = src[j]
+                if host.status[b] == RUNNING:
+                    pending.append(b)
+        report()
+    return host
+
+
 def _device_list(devices) -> tuple | None:
     """``run_sweep``'s ``devices`` as a tuple of this process's devices (None: one device, unsharded)."""
     if devices is None:
@@ -398,15 +526,15 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
       batch: balls vmapped together (>= 1); groups run one after another
         (``lax.map``). Results agree to rounding and the convergence tolerance.
       devices: None (one device, as without sharding), a positive integer n (the first n of
-        ``jax.local_devices()``) or a list of this process's devices: the balls are sharded over
-        them (dealt round-robin in blocks over a mesh with axis ``"balls"``, padded to a multiple of their
-        count; each device runs the one-device program on its block, so the results are the
-        one-device run's, bitwise as measured; XLA compiles once, the other devices load that
-        executable). On a CPU the device
+        ``jax.local_devices()``) or a list of this process's devices: the balls' outer iterations
+        are queued to them, longest first (the module's "Parallel"; each task runs the one-device
+        program, so the results are the one-device run's, bitwise as measured; XLA compiles once,
+        the other devices load that executable). On a CPU the device
         count (one per core) must be set before the first computation
         (``jax.config.update("jax_num_cpu_devices", n)``; the jobs' ``--devices``). Under
         ``jax.distributed`` (``jax.process_count() > 1``) every process calls this with the same
-        arguments and optimises its contiguous share of the balls on its own ``devices``; the
+        arguments and optimises its contiguous share of the balls on its own ``devices`` (sharded
+        over a mesh with axis ``"balls"``, round-robin, padded to a multiple of their count); the
         states are gathered after every outer iteration, every process returns the whole result,
         and only process 0 reports progress and reads and writes the checkpoint (``out_dir`` need
         only exist for process 0).
@@ -427,7 +555,6 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         progress = None
     names = list(balls)
     stacked = stack_balls([balls[n] for n in names])
-    n_b = len(names)
     key = fingerprint(names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
     state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
@@ -436,9 +563,14 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     host = jax.device_get(state)
     say = progress or (lambda _line: None)
     labels = _ball_labels(names, stacked) if config.progress_every > 0 else None
+    if not layout.trivial and layout.processes == 1:  # devices of one process: the balls queued to them, no barrier
+        if np.any(host.status == RUNNING):
+            host = _run_queue(arm, motion, stacked, host, layout.devices, config, batch, labels, say, progress, path,
+                              key, names)
+        return _results(host, names)
     if layout.trivial:  # one device, one process: today's program, the state stays on the device
         run_args, on = (arm, motion.t, state, stacked), [None]
-    else:  # the ball axis sharded over the mesh; each device runs the one-device program on its block
+    else:  # processes: the ball axis sharded over each one's mesh; each device runs the one-device program on its block
         host = layout.broadcast(host)
         state = layout.shard(layout.local_state(host))
         sharded_balls = layout.shard(stack_balls([balls[names[i]] for i in layout.index]))
@@ -467,24 +599,12 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
             atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
             logger.debug(f"checkpoint written: {path}")
         if progress:
-            k = int(np.max(host.k))
-            st = [status_name(s) for s in host.status]
-            done = sum(s != "running" for s in st)
-            conv = sum(s == "converged" for s in st)
-            last = [int(kk) - 1 for kk in host.k]
-            if n_b <= PROGRESS_BALLS_LISTED:
-                per = ", ".join(f"{n} {'*' if s == 'running' else s[:4]} it {int(host.iterations[i, last[i]])} "
-                                f"dq {float(host.change[i, last[i]]):.1e}" for i, (n, s) in enumerate(zip(names, st)))
-            else:  # a map's many balls: the ones still running, by name while they are few
-                running = [n for n, s in zip(names, st) if s == "running"]
-                named = 0 < len(running) <= PROGRESS_RUNNING_NAMED
-                per = f"{len(running)} running" + (f": {', '.join(running)}" if named else "")
-            left = config.max_outer - k if done < n_b else 0
-            timing = f"{format_seconds(spent)} (total {format_seconds(time.perf_counter() - t_start)})"
-            if left:  # the module says why this bounds the remaining time
-                timing += (f", ETA <= {format_seconds(left * spent)} "
-                           f"({left} more outer iteration{'s' if left > 1 else ''} at most)")
-            progress(f"outer {k}/{config.max_outer}: {done}/{n_b} done ({conv} converged); {per}; {timing}")
+            progress(_progress_line(host, names, config, int(np.max(host.k)), spent, time.perf_counter() - t_start))
+    return _results(host, names)
+
+
+def _results(host, names) -> dict:
+    """run_sweep's dict of numpy arrays (leading axis = ball) from the stacked host state."""
     res = jax.vmap(result)(host)
     out = {k: np.asarray(v) for k, v in res._asdict().items() if k != "aux"}
     for k, v in res.aux._asdict().items():

@@ -250,3 +250,71 @@ def test_more_devices_than_cores_is_a_one_line_error(tmp_path):
     assert len(lines) == 1 and lines[0].startswith(f"sweep_balls: error: --devices {n}: only "), p.stderr
     assert "device(s) available" in lines[0] and "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists()  # nothing was made
+
+
+def test_the_queue_runs_the_costliest_ball_first_and_waits_at_no_barrier(tmp_path, monkeypatch):
+    """sweep._run_queue with a stand-in step (each ball's cost and chain of outer iterations scripted): every ball
+    runs its chain, unstarted balls go first, then the most evaluations in the last outer iteration (LPT), a ball
+    runs ahead of the others (no barrier), and a progress line and a checkpoint come once per finished outer
+    iteration, k increasing; each task's block is 2 entries, the second a finished copy left unchanged."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxpitch.sweep as sweep
+    from jaxpitch import bfgs
+    from jaxpitch.balls import BALLS, stack_balls
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import default_motion
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import RUNNING, OptimizeConfig, Status, outer_init, state_from_arrays
+
+    names = ["golf", "tennis", "basketball", "baseball"]
+    chains = {0: [1, 1], 1: [1, 1, 1], 2: [5, 9, 9, 9], 3: [2, 1]}  # evaluations of each outer iteration
+    cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=4), inner=bfgs.BFGSSettings(max_iter=2), max_outer=4)
+    arm, motion = default_arm(), default_motion()
+    stacked = stack_balls([BALLS[n] for n in names])
+    host = jax.device_get(jax.vmap(lambda b: outer_init(arm, motion, b, cfg))(stacked))
+    masses = np.asarray(stacked.mass).tolist()
+    dispatched, blocks = [], []
+
+    def fake_step(arm_d, t_d, st, bl):
+        st = jax.tree.map(lambda x: np.array(x), st)
+        blocks.append((len(st.status), np.asarray(st.status).tolist()))
+        for j, m in enumerate(np.asarray(bl.mass).tolist()):
+            if st.status[j] != RUNNING:
+                continue
+            b, k = masses.index(m), int(st.k[j])
+            dispatched.append((b, k))
+            st.evaluations[j, k] = chains[b][k]
+            st.k[j] = k + 1
+            st.status[j] = Status.CONVERGED if k + 1 == len(chains[b]) else RUNNING
+        return jax.tree.map(jnp.asarray, st)
+
+    monkeypatch.setattr(sweep, "_compiled_steps", lambda per_device, *a, **kw: [fake_step] * len(per_device))
+    lines = []
+    dev = jax.devices()[0]
+    path = str(tmp_path / "checkpoint.npz")
+    out = sweep._run_queue(arm, motion, stacked, host, [dev, dev], cfg, 1, None, lambda _l: None, lines.append,
+                           path, "key", names)
+    assert [int(k) for k in out.k] == [len(chains[b]) for b in range(4)] and set(out.status.tolist()) == {0}
+    for b in range(4):
+        assert out.evaluations[b, : len(chains[b])].tolist() == chains[b]
+    assert all(n == 2 and s[1] == sweep._PAD_STATUS for n, s in blocks)  # one ball and a finished copy per task
+    assert dispatched[:4] == [(0, 0), (1, 0), (2, 0), (3, 0)]  # unstarted first, in order
+    assert dispatched[4] == (2, 1)  # then the costliest last outer iteration (5 evaluations)
+    assert dispatched.index((2, 2)) < dispatched.index((1, 1))  # ran ahead: no barrier after outer iteration 1
+    ks = [int(ln.split("/")[0].split()[1]) for ln in lines]
+    assert ks == sorted(set(ks)) and ks[-1] == 4 and lines[-1].startswith("outer 4/4: 4/4 done (4 converged)")
+    with np.load(path) as f:  # the last checkpoint is the finished state
+        saved = state_from_arrays({k: f[k] for k in f.files}, host)
+    assert [int(k) for k in saved.k] == [int(k) for k in out.k]
+
+
+def test_the_queues_order():
+    """_priority: a ball not yet started before any other, then more evaluations in the last outer iteration first."""
+    from types import SimpleNamespace
+
+    from jaxpitch.sweep import _priority
+
+    host = SimpleNamespace(k=np.array([0, 1, 2, 1]), evaluations=np.array([[-1, -1], [30, -1], [5, 40], [7, -1]]))
+    assert sorted(range(4), key=lambda b: (_priority(host, b), b)) == [0, 2, 1, 3]
