@@ -188,21 +188,22 @@ PROGRESS_BALLS_LISTED = 16
 PROGRESS_RUNNING_NAMED = 8
 
 
-def _retargeted(compiled, device):
+def _retargeted(compiled, device, serialized=None):
     """``compiled`` (a one-device :class:`jax.stages.Compiled`) loaded onto ``device``, or None if it cannot be.
 
     XLA:CPU binds an executable to its device, and the compile cache's key includes the device, so
     each device would compile the same program again (~5 s here). The machine code is the same for
     every device of a backend: the executable is serialised (``jax.experimental.serialize_executable``)
     and loaded with its device replaced (~0.2 s; results bitwise those of the original, tested in
-    tests/test_parallel.py). Any failure (another JAX's internals) returns None: compile instead.
+    tests/test_parallel.py). ``serialized``: ``serialize(compiled)`` made once for every device
+    (None: made here). Any failure (another JAX's internals) returns None: compile instead.
     """
     try:
         from jax.experimental import serialize_executable as se
 
         from jax._src.compiler import get_compile_options
 
-        payload, in_tree, out_tree = se.serialize(compiled)
+        payload, in_tree, out_tree = serialized or se.serialize(compiled)
         options = get_compile_options(1, 1, device_assignment=np.asarray([[device]], dtype=object),
                                       backend=device.client)
 
@@ -257,8 +258,16 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         try:
             first = missing[0]
             compiled = {first: lower(first).compile()}
+            serialized = None
+            if len(missing) > 1:  # serialised once, loaded onto each other device
+                try:
+                    from jax.experimental.serialize_executable import serialize
+
+                    serialized = serialize(compiled[first])
+                except Exception as e:  # noqa: BLE001  (_retargeted then tries, and says why it fails)
+                    logger.debug("could not serialise the compiled sweep step (%s: %s)", type(e).__name__, e)
             for i in missing[1:]:
-                moved = None if devices[i] is None else _retargeted(compiled[first], devices[i])
+                moved = None if devices[i] is None else _retargeted(compiled[first], devices[i], serialized)
                 if moved is not None:
                     compiled[i] = moved
                     logger.debug("loaded the compiled sweep step onto %s (compiled for %s)", devices[i], devices[first])
