@@ -47,7 +47,10 @@ device (and the compile cache's key names the device on a CPU), so XLA compiles 
 program once, for the first device, and every other device gets that executable
 serialised and loaded onto it (:func:`_retargeted`, ~0.2 s instead of a compile;
 results bitwise the same, tests/test_parallel.py); where loading fails, each device
-compiles its own copy (in parallel threads).
+compiles its own copy (in parallel threads). An executable read from the persistent compile
+cache fails to run once serialised again (XLA:CPU, jaxlib 0.10: "Function ..._kernel not
+found"), so on a cache hit the other devices compile theirs, which the cache then keeps: the
+second run of a setting on D devices compiles D - 1 programs, later ones none.
 
 Across processes (``jax.distributed``) the ball axis is padded to a multiple of the device count
 (the padding repeats the last ball, starts as finished and is dropped); each process optimises
@@ -258,15 +261,18 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         try:
             first = missing[0]
             compiled = {first: lower(first).compile()}
-            serialized = None
-            if len(missing) > 1:  # serialised once, loaded onto each other device
+            serialized, from_cache = None, bool(hits)
+            if from_cache and len(missing) > 1:
+                logger.debug("the compiled sweep step came from the persistent compile cache: compiling it for each "
+                             "other device (an executable read from the cache fails to run when serialised again)")
+            elif len(missing) > 1:  # serialised once, loaded onto each other device
                 try:
                     from jax.experimental.serialize_executable import serialize
 
                     serialized = serialize(compiled[first])
                 except Exception as e:  # noqa: BLE001  (_retargeted then tries, and says why it fails)
                     logger.debug("could not serialise the compiled sweep step (%s: %s)", type(e).__name__, e)
-            for i in missing[1:]:
+            for i in [] if from_cache else missing[1:]:
                 moved = None if devices[i] is None else _retargeted(compiled[first], devices[i], serialized)
                 if moved is not None:
                     compiled[i] = moved

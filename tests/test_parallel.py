@@ -252,6 +252,51 @@ def test_more_devices_than_cores_is_a_one_line_error(tmp_path):
     assert not (tmp_path / "out").exists()  # nothing was made
 
 
+CACHED_TWICE = textwrap.dedent('''
+    """Two tiny 2-device sweeps in one process with one persistent compile cache, the in-memory caches cleared between."""
+    import json, sys
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_num_cpu_devices", 2)
+    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    import numpy as np
+    import jaxpitch.sweep as sweep
+    from jaxpitch import bfgs
+    from jaxpitch.balls import BALLS
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import default_motion
+    from jaxpitch.objective import ObjectiveSettings
+    from jaxpitch.optimize import OptimizeConfig
+
+    cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=4), inner=bfgs.BFGSSettings(max_iter=6), max_outer=1)
+    balls = {n: BALLS[n] for n in ("golf", "tennis")}
+    lines, qs = [], []
+    for _ in range(2):
+        sweep._COMPILED.clear()
+        jax.clear_caches()
+        qs.append(sweep.run_sweep(default_arm(), default_motion(), balls, cfg, progress=lines.append, devices=2)["q"])
+    print(json.dumps({"lines": [ln for ln in lines if ln.startswith("compiled")], "same": bool(np.array_equal(*qs))}))
+''')
+
+
+def test_a_second_run_from_the_persistent_compile_cache_on_two_devices(tmp_path):
+    """Two 2-device sweeps with one persistent compile cache: the second reads device 0's program from the cache
+    and compiles the other device's (an executable read from the cache fails to run once serialised again,
+    "Function ..._kernel not found": the bug this guards); both give the same motions."""
+    script = tmp_path / "cached_twice.py"
+    script.write_text(CACHED_TWICE)
+    p = subprocess.run([sys.executable, str(script), str(tmp_path / "xla")], cwd=ROOT, env=_env(), capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    first, second = out["lines"]
+    assert "persistent compile cache" not in first and "1 of 2 from the persistent compile cache" in second, out
+    assert out["same"]
+
+
 def test_the_queue_runs_the_costliest_ball_first_and_waits_at_no_barrier(tmp_path, monkeypatch):
     """sweep._run_queue with a stand-in step (each ball's cost and chain of outer iterations scripted): every ball
     runs its chain, unstarted balls go first, then the most evaluations in the last outer iteration (LPT), a ball
