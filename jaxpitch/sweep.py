@@ -229,8 +229,10 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
     """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
     From memory, or compiled now: lowered and compiled by XLA once, for the first device; the other
-    devices get that executable loaded onto them (:func:`_retargeted`; where that fails, the program
-    is lowered for each of them and XLA compiles those in parallel threads). Compiling says so before and after
+    devices get that executable loaded onto them (:func:`_retargeted`; where that fails, or where the
+    first device's program came from the persistent compile cache, whose executables fail to run once
+    serialised again, the program is lowered for each of them and XLA compiles those in parallel
+    threads, or reads them from the cache). Compiling says so before and after
     (with the duration: tracing and XLA, and whether XLA's program came from the persistent compile cache).
     """
     keys = []
@@ -544,7 +546,8 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         ``jax.local_devices()``) or a list of this process's devices: the balls' outer iterations
         are queued to them, longest first (the module's "Parallel"; each task runs the one-device
         program, so the results are the one-device run's, bitwise as measured; XLA compiles once,
-        the other devices load that executable). On a CPU the device
+        the other devices load that executable; no more devices are used than there are groups of
+        ``batch`` balls to run, and a sweep of one ball runs on the default device). On a CPU the device
         count (one per core) must be set before the first computation
         (``jax.config.update("jax_num_cpu_devices", n)``; the jobs' ``--devices``). Under
         ``jax.distributed`` (``jax.process_count() > 1``) every process calls this with the same
@@ -578,12 +581,14 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     host = jax.device_get(state)
     say = progress or (lambda _line: None)
     labels = _ball_labels(names, stacked) if config.progress_every > 0 else None
-    if not layout.trivial and layout.processes == 1:  # devices of one process: the balls queued to them, no barrier
-        if np.any(host.status == RUNNING):
-            host = _run_queue(arm, motion, stacked, host, layout.devices, config, batch, labels, say, progress, path,
-                              key, names)
+    if not layout.trivial and layout.processes == 1 and len(names) > 1:  # devices of one process: a queue
+        running = int(np.sum(host.status == RUNNING))
+        if running:  # no more devices than balls to run: a device without a task needs no program
+            host = _run_queue(arm, motion, stacked, host, layout.devices[:-(-running // batch)], config, batch, labels,
+                              say, progress, path, key, names)
         return _results(host, names)
-    if layout.trivial:  # one device, one process: today's program, the state stays on the device
+    one = layout.trivial or layout.processes == 1  # one device, or one ball (nothing to share): the one-device program
+    if one:  # the state stays on the device
         run_args, on = (arm, motion.t, state, stacked), [None]
     else:  # processes: the ball axis sharded over each one's mesh; each device runs the one-device program on its block
         host = layout.broadcast(host)
@@ -594,13 +599,13 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
                  for d, b in zip(on, layout.blocks(sharded_balls))]
     step, t_start = None, time.perf_counter()
     while np.any(host.status == RUNNING):
-        per_device = ([run_args] if layout.trivial else
+        per_device = ([run_args] if one else
                       [(a, t, s, b) for (a, t, b), s in zip(fixed, layout.blocks(state))])
         if step is None:  # compiled ahead of time: the first outer iteration is timed without it
             step = _compiled_steps(per_device, config, batch, labels, say, on)
         t_iter = time.perf_counter()
         outs = [f(*args) for f, args in zip(step, per_device)]  # dispatched, none waited for: the devices run at once
-        if layout.trivial:
+        if one:
             state = outs[0]
             run_args = (*run_args[:2], state, run_args[3])
             host = jax.device_get(state)

@@ -16,8 +16,8 @@ indented under the job's), WARNING and above to stderr as ``<name>: warning: ...
 - ``--quiet``: WARNING, nothing on stdout; warnings and errors on stderr as always, the
   exit status unchanged (the outputs are in the files).
 
-Parallel runs (:func:`add_parallel_options`, :func:`setup_parallel`): ``--devices N|all`` shards the
-balls over N devices of this process (on a CPU one device per core, made by JAX's
+Parallel runs (:func:`add_parallel_options`, :func:`setup_parallel`): ``--devices N|all`` (default
+all) queues the balls to N devices of this process (on a CPU one device per core, made by JAX's
 ``jax_num_cpu_devices`` before the first computation; on GPUs the GPUs), and ``--processes N
 --coordinator HOST:PORT --process-id K`` runs one of N cooperating processes
 (:func:`jax.distributed.initialize`; ``--coordinator`` defaults to ``$JAX_COORDINATOR_ADDRESS``).
@@ -215,11 +215,10 @@ def cpu_cores() -> int:
 def add_parallel_options(parser: argparse.ArgumentParser) -> None:
     """``--devices N|all``, ``--processes N``, ``--coordinator HOST:PORT``, ``--process-id K``."""
     g = parser.add_argument_group("parallel runs (the balls sharded over devices and processes)")
-    g.add_argument("--devices", type=device_count_arg, default=1, metavar="N|all",
-                   help="devices to shard the balls over (default 1; 'all': every GPU, or on a CPU one device per "
-                        f"core, {cpu_cores()} here); each device runs the one-device program on its block of balls, so the "
-                        "results are the one-device run's; the compilation is repeated per device (the compile cache "
-                        "keeps every copy)")
+    g.add_argument("--devices", type=device_count_arg, default=ALL_DEVICES, metavar="N|all",
+                   help="devices the balls are queued to (default all: every GPU, or on a CPU one device per "
+                        f"core, {cpu_cores()} here; at most one per ball); each runs the one-device program, so the "
+                        "results are the one-device run's, bitwise; XLA compiles it once (1: one device)")
     g.add_argument("--processes", type=positive_int, default=None, metavar="N",
                    help="run as one of N cooperating processes (jax.distributed; start all N with the same arguments "
                         "and their own --process-id): each optimises its share of the balls on its --devices, "
@@ -270,8 +269,8 @@ def setup_parallel(args) -> Parallel:
     """Set up the devices and processes ``args`` ask for; call it before any computation.
 
     Reads ``args.devices`` (int or ``"all"``), ``args.processes``, ``args.coordinator``,
-    ``args.process_id`` (:func:`add_parallel_options`; missing attributes mean the defaults).
-    With the defaults (one device, one process) it changes nothing. Otherwise, on a CPU, it sets
+    ``args.process_id`` (:func:`add_parallel_options`; a missing attribute: one device, one process).
+    With one device and one process it changes nothing. Otherwise, on a CPU, it sets
     JAX's device count (``jax_num_cpu_devices``: the requested count, at most one per core), then
     joins the processes (:func:`jax.distributed.initialize`; on a CPU JAX's gloo collectives carry
     the gathering), and checks the count against the devices JAX then has. Raises ValueError naming
