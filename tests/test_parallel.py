@@ -45,6 +45,9 @@ WORKER = textwrap.dedent('''
 
     spec = json.loads(sys.argv[1])
     par = setup_parallel(argparse.Namespace(**spec["parallel"]))  # before any computation
+    if spec.get("cache"):  # a persistent compile cache of every program
+        jax.config.update("jax_compilation_cache_dir", spec["cache"])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     import logging
 
     class Record(logging.Handler):  # how each device got its program (jaxpitch.sweep's debug lines)
@@ -83,6 +86,13 @@ WORKER = textwrap.dedent('''
 
     for label, devices, out_dir in spec["runs"]:
         save(label, run_sweep(arm, motion, balls, cfg, progress=None, devices=devices, out_dir=out_dir))
+    cached_lines = []
+    if spec.get("cached"):  # again, the first device's program now read from the persistent cache
+        import jaxpitch.sweep as sweep_module
+
+        sweep_module._COMPILED.clear()
+        jax.clear_caches()  # and JAX's own in-memory executables
+        save("cached", run_sweep(arm, motion, balls, cfg, progress=cached_lines.append, devices=spec["cached"]))
     if spec.get("compile_each"):  # the fallback: each device compiles the program itself
         import jaxpitch.sweep as sweep_module
 
@@ -99,7 +109,8 @@ WORKER = textwrap.dedent('''
     print(json.dumps({"process": par.process, "processes": par.processes, "devices": par.devices,
                       "local": [str(d) for d in jax.local_devices()], "all": len(jax.devices()),
                       "loaded": [m for m in Record.lines if m.startswith("loaded the compiled")],
-                      "not_loaded": [m for m in Record.lines if m.startswith("could not load")]}))
+                      "not_loaded": [m for m in Record.lines if m.startswith("could not load")],
+                      "cached_compile": [m for m in cached_lines if m.startswith("compiled")]}))
 ''')
 
 
@@ -133,12 +144,14 @@ def assert_same(got, ref, what):
 
 @pytest.fixture(scope="module")
 def two_devices(tmp_path_factory):
-    """One process with 2 CPU devices: the one-device program (reference), the balls over 2 devices (XLA compiles
-    once, the executable is loaded onto the second device), the same with each device compiling, and a run
-    interrupted on 2 devices and resumed on one."""
+    """One process with 2 CPU devices and a persistent compile cache: the one-device program (reference), the balls
+    over 2 devices (XLA compiles once, the executable is loaded onto the second device), the same again with the
+    first device's program read from the cache, with each device compiling, and a run interrupted on 2 devices and
+    resumed on one."""
     tmp = tmp_path_factory.mktemp("two_devices")
     spec = {"parallel": {"devices": 2, "processes": None, "coordinator": None, "process_id": None},
-            "runs": [["one", None, None], ["two", 2, None]], "compile_each": 2, "resume": [2, None, str(tmp)]}
+            "runs": [["one", None, None], ["two", 2, None]], "compile_each": 2, "resume": [2, None, str(tmp)],
+            "cache": str(tmp / "xla"), "cached": 2}
     p = subprocess.run(_worker(tmp, spec), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     info = json.loads(p.stdout.strip().splitlines()[-1])
@@ -156,6 +169,10 @@ def test_two_cpu_devices_equal_one_device(two_devices):
     assert info["not_loaded"] == [] and len(info["loaded"]) == 1, info
     assert f"onto {info['local'][1]} " in info["loaded"][0], info
     assert_same(_load(tmp / "each.npz"), ref, "3 balls over 2 devices, each device compiling the step")
+    # the first device's program read from the persistent compile cache, the other's compiled (a cached
+    # executable fails to run once serialised again: "Function ..._kernel not found", the bug this guards)
+    assert len(info["cached_compile"]) == 1 and "1 of 2 from the persistent compile cache" in info["cached_compile"][0]
+    assert_same(_load(tmp / "cached.npz"), ref, "3 balls over 2 devices, the program from the compile cache")
 
 
 def test_an_executable_that_cannot_be_moved_is_compiled_instead():
@@ -250,51 +267,6 @@ def test_more_devices_than_cores_is_a_one_line_error(tmp_path):
     assert len(lines) == 1 and lines[0].startswith(f"sweep_balls: error: --devices {n}: only "), p.stderr
     assert "device(s) available" in lines[0] and "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists()  # nothing was made
-
-
-CACHED_TWICE = textwrap.dedent('''
-    """Two tiny 2-device sweeps in one process with one persistent compile cache, the in-memory caches cleared between."""
-    import json, sys
-
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    jax.config.update("jax_num_cpu_devices", 2)
-    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    import numpy as np
-    import jaxpitch.sweep as sweep
-    from jaxpitch import bfgs
-    from jaxpitch.balls import BALLS
-    from jaxpitch.model import default_arm
-    from jaxpitch.motion import default_motion
-    from jaxpitch.objective import ObjectiveSettings
-    from jaxpitch.optimize import OptimizeConfig
-
-    cfg = OptimizeConfig(objective=ObjectiveSettings(n_basis=4), inner=bfgs.BFGSSettings(max_iter=6), max_outer=1)
-    balls = {n: BALLS[n] for n in ("golf", "tennis")}
-    lines, qs = [], []
-    for _ in range(2):
-        sweep._COMPILED.clear()
-        jax.clear_caches()
-        qs.append(sweep.run_sweep(default_arm(), default_motion(), balls, cfg, progress=lines.append, devices=2)["q"])
-    print(json.dumps({"lines": [ln for ln in lines if ln.startswith("compiled")], "same": bool(np.array_equal(*qs))}))
-''')
-
-
-def test_a_second_run_from_the_persistent_compile_cache_on_two_devices(tmp_path):
-    """Two 2-device sweeps with one persistent compile cache: the second reads device 0's program from the cache
-    and compiles the other device's (an executable read from the cache fails to run once serialised again,
-    "Function ..._kernel not found": the bug this guards); both give the same motions."""
-    script = tmp_path / "cached_twice.py"
-    script.write_text(CACHED_TWICE)
-    p = subprocess.run([sys.executable, str(script), str(tmp_path / "xla")], cwd=ROOT, env=_env(), capture_output=True,
-                       text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-3000:]
-    out = json.loads(p.stdout.strip().splitlines()[-1])
-    first, second = out["lines"]
-    assert "persistent compile cache" not in first and "1 of 2 from the persistent compile cache" in second, out
-    assert out["same"]
 
 
 def test_the_queue_runs_the_costliest_ball_first_and_waits_at_no_barrier(tmp_path, monkeypatch):
