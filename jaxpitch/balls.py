@@ -508,8 +508,15 @@ def stack_balls(balls: Iterable[Ball] | Mapping[str, Ball]) -> Ball:
     for b in balls:
         if not isinstance(b, Ball):
             raise ValueError(f"balls: expected Ball objects, got {type(b).__name__}")
-    leaves = {f: jnp.stack([jnp.asarray(getattr(b, f)) for b in balls]) for f in _DATA_FIELDS}
+    leaves = {f: _stack([getattr(b, f) for b in balls]) for f in _DATA_FIELDS}
     return Ball(**leaves, name=tuple(b.name for b in balls), shape=tuple(b.shape for b in balls))
+
+
+def _stack(values):
+    """``jnp.stack`` of ``values``; stacked by numpy when none is traced (no compiled program per field and count)."""
+    if any(isinstance(v, jax.core.Tracer) for v in values):
+        return jnp.stack([jnp.asarray(v) for v in values])
+    return jnp.asarray(np.stack([np.asarray(v) for v in values]))
 
 
 def ball_names(balls: Ball | Iterable[Ball] | Mapping[str, Ball]) -> tuple[str, ...]:

@@ -152,6 +152,12 @@ def _checkpoint_state(path, key, like, resume, progress):
     return state
 
 
+@functools.partial(jax.jit, static_argnames=("config",))
+def _initial_states(arm, motion: Motion, balls, *, config: OptimizeConfig):
+    """``outer_init`` for every ball of the stacked ``balls``: one compiled program (vmapped op by op: 26, 1.0 s)."""
+    return jax.vmap(lambda b: outer_init(arm, motion, b, config))(balls)
+
+
 @functools.partial(jax.jit, static_argnames=("config", "batch", "labels"))
 def _sweep_step(arm, t, state, balls, *, config: OptimizeConfig, batch: int, labels=None):
     """One outer iteration for every ball: ``lax.map`` over groups of ``batch`` vmapped balls (one compile per settings).
@@ -575,7 +581,7 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     stacked = stack_balls([balls[n] for n in names])
     key = fingerprint(names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
-    state = jax.vmap(lambda b: outer_init(arm, motion, b, config))(stacked)
+    state = _initial_states(arm, motion, stacked, config=config)
     if main and path is not None and os.path.exists(path):
         state = _checkpoint_state(path, key, state, resume, progress) or state
     host = jax.device_get(state)
