@@ -217,7 +217,8 @@ def sensitivity_entries(arm, motion: Motion, balls: list, res: dict, config: Opt
 
 def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig, *, source: str = "",
             settings: dict | None = None, optimisation_seconds: float | None = None,
-            progress=logging.getLogger(__name__).info, sensitivity: bool = True) -> SweepReport:
+            progress=logging.getLogger(__name__).info, sensitivity: bool = True,
+            platform: str | None = None) -> SweepReport:
     """What a finished sweep means: checks, torques, Table 3, groups, events, flights, flags.
 
     Args:
@@ -228,6 +229,8 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
       sensitivity: compute the implicit sensitivities of the verified optima (:func:`sensitivity_entries`;
         one compiled program for every ball, the largest compile of the analysis); False: every
         ball's ``sensitivity`` is ``"skipped"``.
+      platform: where the optimisation ran, for report.md (``"2 cpu devices"``); default: the
+        platform of JAX's first device.
     """
     say = progress or (lambda _s: None)
     names = list(res["names"])
@@ -273,7 +276,7 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
                        flights=flights, groups=groups, rate_groups=rate_groups, event_checks=event_checks,
                        comparison=comparison, flags=_plausibility(names, rows, taus), config=config, source=source,
                        settings=dict(settings or {}), optimisation_seconds=optimisation_seconds,
-                       platform=jax.devices()[0].platform, arm=arm, balls={n: balls[n] for n in names},
+                       platform=platform or jax.devices()[0].platform, arm=arm, balls={n: balls[n] for n in names},
                        sensitivity=sens)
 
 

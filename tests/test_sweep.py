@@ -65,6 +65,13 @@ def test_quick_run_writes_every_output(quick_run):
     assert (out / "animation.gif").read_bytes().startswith(b"GIF8")
     assert not [f for f in os.listdir(out) if ".tmp" in f]  # atomic writes leave nothing behind
     assert "outer 1/1" in p.stdout  # progress per outer iteration
+    # the default --devices all: the balls queued to one device per core (at most one per ball), said where it ran
+    from jaxpitch.jobs.cli import cpu_cores
+
+    n = min(cpu_cores(), len(presets.BALL_ORDER))
+    where = f"{n} cpu device{'s' if n > 1 else ''}"
+    assert f" s on {where}." in (out / "report.md").read_text()
+    assert (f"balls queued to {n} devices (cpu)" in p.stdout) == (n > 1), p.stdout
 
 
 def test_table3_has_eight_rows_and_release_speeds_near_35(quick_run):

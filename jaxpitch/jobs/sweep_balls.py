@@ -290,8 +290,11 @@ def _run(args) -> int:
         log.info(f"  process {par.process} of {par.processes}: done; process 0 writes the outputs")
         return 0
     report_log = logging.getLogger("jaxpitch.report").info
+    used = 1 if par.devices is None else min(par.devices, -(-len(balls) // args.batch))  # the sweep uses no more
+    kind = jax.local_devices()[0].platform
+    where = par.describe() if par.processes > 1 else f"{used} {kind} device{'s' if used > 1 else ''}"
     rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
-                         progress=report_log, sensitivity=not args.no_sensitivity)
+                         progress=report_log, sensitivity=not args.no_sensitivity, platform=where)
     for n, f in rep.flags.items():
         log.warning(f"{n}: " + "; ".join(f) + " (outside physical ranges)")
     frames = QUICK_ANIMATION_FRAMES if args.quick else ANIMATION_MAX_FRAMES
