@@ -357,12 +357,13 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
     """Every ball's outer iterations as tasks queued to ``devices``: the finished stacked host state.
 
     A task is one outer iteration of up to ``batch`` balls on one device, with the one-device
-    program: ``_sweep_step`` over a block of 2 ``batch`` entries, the task's balls and finished
-    copies that it skips (its ``lax.map`` then stays a loop of two groups, as in the one-device
-    program over all balls; XLA inlines a loop of one and rounds differently: 2e-8 relative in q at
-    ``--xla_backend_optimization_level=0``). With ``batch=1`` each ball's result is bitwise that of the
-    one-device run (tests/test_parallel.py); with ``batch > 1`` a ball's vmapped group differs from
-    the one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``. A device that finishes
+    program. With ``batch=1``: ``_sweep_step`` over a block of the ball and a finished copy that it
+    skips (its ``lax.map`` then stays a loop, as in the one-device program over all balls; XLA
+    inlines a loop of one and rounds differently: 2e-8 relative in q at
+    ``--xla_backend_optimization_level=0``), and each ball's result is bitwise that of the one-device
+    run (tests/test_parallel.py). With ``batch > 1``: one vmapped group of ``batch`` (padded with
+    finished copies, which under vmap cost as much as the others); a ball's group differs from the
+    one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``. A device that finishes
     gets the next task at once: no device waits for the others at the end of an outer iteration.
     The order is :func:`_priority`. When every ball still running has done outer iteration k
     (or none runs), the checkpoint (each ball's latest state, whatever its own k) is written and
@@ -373,7 +374,9 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
     n_b = len(names)
     fixed = [(jax.device_put(arm, d), jax.device_put(motion.t, d)) for d in devices]
 
-    slots = 2 * batch  # a loop of two groups, as in the one-device program (a loop of one is inlined: other rounding)
+    # batch 1: the ball and a finished copy, a loop of two as in the one-device program (a loop of one is
+    # inlined and rounds differently); vmapped groups: one group (a finished member under vmap costs a full one)
+    slots = 2 if batch == 1 else batch
 
     def group_args(i, group):
         rows = np.asarray(list(group) + [group[0]] * (slots - len(group)))

@@ -316,7 +316,7 @@ def test_the_queue_runs_the_costliest_ball_first_and_waits_at_no_barrier(tmp_pat
     assert [int(k) for k in out.k] == [len(chains[b]) for b in range(4)] and set(out.status.tolist()) == {0}
     for b in range(4):
         assert out.evaluations[b, : len(chains[b])].tolist() == chains[b]
-    assert all(n == 2 and s[1] == sweep._PAD_STATUS for n, s in blocks)  # one ball and a finished copy per task
+    assert all(n == 2 and s[1] == sweep._PAD_STATUS for n, s in blocks)  # batch 1: the ball and a finished copy
     assert dispatched[:4] == [(0, 0), (1, 0), (2, 0), (3, 0)]  # unstarted first, in order
     assert dispatched[4] == (2, 1)  # then the costliest last outer iteration (5 evaluations)
     assert dispatched.index((2, 2)) < dispatched.index((1, 1))  # ran ahead: no barrier after outer iteration 1
@@ -325,6 +325,14 @@ def test_the_queue_runs_the_costliest_ball_first_and_waits_at_no_barrier(tmp_pat
     with np.load(path) as f:  # the last checkpoint is the finished state
         saved = state_from_arrays({k: f[k] for k in f.files}, host)
     assert [int(k) for k in saved.k] == [int(k) for k in out.k]
+
+    # vmapped groups (batch 3): one group of 3 per task, finished copies only where fewer balls were left
+    blocks.clear()
+    out = sweep._run_queue(arm, motion, stacked, host, [dev, dev], cfg, 3, None, lambda _l: None, None, None, "key",
+                           names)
+    assert [int(k) for k in out.k] == [len(chains[b]) for b in range(4)]
+    assert all(n == 3 for n, _ in blocks) and blocks[0][1] == [RUNNING] * 3
+    assert blocks[1][1] == [RUNNING, sweep._PAD_STATUS, sweep._PAD_STATUS]  # the fourth ball alone on the other device
 
 
 def test_the_queues_order():
