@@ -313,7 +313,6 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
     return out
 
 
-
 def _progress_line(host, names, config: OptimizeConfig, k: int, spent: float, total: float) -> str:
     """The progress line after outer iteration ``k`` (every ball still running has done ``k``); times in s."""
     n_b = len(names)
@@ -363,9 +362,9 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
     ``--xla_backend_optimization_level=0``), and each ball's result is bitwise that of the one-device
     run (tests/test_parallel.py). With ``batch > 1``: one vmapped group of ``batch`` (padded with
     finished copies, which under vmap cost as much as the others); a ball's group differs from the
-    one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``. A device that finishes
-    gets the next task at once: no device waits for the others at the end of an outer iteration.
-    The order is :func:`_priority`. When every ball still running has done outer iteration k
+    one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``.
+    A device that finishes gets the next task at once: no device waits for the others at the end of
+    an outer iteration. The order is :func:`_priority`. When every ball still running has done outer iteration k
     (or none runs), the checkpoint (each ball's latest state, whatever its own k) is written and
     the progress line of outer iteration k is reported (its time: since the previous line).
     """

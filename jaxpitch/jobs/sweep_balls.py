@@ -280,7 +280,8 @@ def _run(args) -> int:
           f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
           f"and motion change < {config.outer_tol:g} rad; output {out}")
     if par.devices is not None or par.processes > 1:
-        log.info(f"  balls queued to {par.describe()}" if par.processes == 1 else f"  balls sharded over {par.describe()}")
+        how = "queued to" if par.processes == 1 else "sharded over"
+        log.info(f"  balls {how} {par.describe()}")
     log.debug(f"  {config}; compile cache: {'off' if args.no_compile_cache else args.compile_cache}")
     res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
                     progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
