@@ -65,9 +65,11 @@ def test_rerun_reuses_finished_runs(tiny_run, capsys):
     (["--runs", ""], "--runs: expected at least one name"),
     (["--balls", "golf,moon"], "--balls: unknown moon"),
     (["--max-iter", "0"], "--max-iter: expected a positive integer"),
+    (["--processes", "2", "--process-id", "0"], "--processes 2: needs --coordinator HOST:PORT"),  # the jobs' --devices
     (["--runs", "capture_1031_2", "--capture", "/nonexistent/x.csv"], None),
 ])
-def test_bad_arguments_one_line_error(tmp_path, capsys, argv, message):
+def test_bad_arguments_one_line_error(tmp_path, capsys, monkeypatch, argv, message):
+    monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)  # --processes would take it as --coordinator
     rc = robustness.main(argv + ["--out", str(tmp_path)])
     err = capsys.readouterr().err
     if message is None:  # a missing capture skips its runs, with the reason in the table

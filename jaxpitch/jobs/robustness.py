@@ -14,7 +14,8 @@ hand-end point and ball) and ``robustness.md`` (per ball its label in every
 run and how often it agrees with the paper), atomically. Each optimisation run
 keeps its own checkpoint under ``runs/<run>/``, so an interrupted study
 resumes where it stopped (finished runs are not redone). ``--verbose`` / ``--quiet`` /
-``--progress-every N`` as for ``python -m experiments.sweep_balls``.
+``--progress-every N`` and ``--devices`` (default all: the balls queued to every core) /
+``--processes`` as for ``python -m experiments.sweep_balls``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, job_logger, progress_every_of, run_guarded,
+    ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
+    setup_parallel,
 )
 from jaxpitch.jobs.sweep_balls import FULL, config_of  # noqa: E402
 from jaxpitch import presets  # noqa: E402
@@ -79,6 +81,7 @@ def parse_args(argv=None):
     p.add_argument("--max-outer", type=int, metavar="N", help="override every optimised run's outer iterations")
     p.add_argument("--n-basis", type=int, metavar="K", help="override every optimised run's B-splines per joint")
     add_logging_options(p, progress_every=True)
+    add_parallel_options(p)
     return p.parse_args(argv)
 
 
@@ -138,6 +141,7 @@ def _run(args) -> int:
     from jaxpitch.optimize import status_name
     from jaxpitch.sweep import run_sweep
 
+    par = setup_parallel(args)  # before any computation: the device count is fixed at JAX's start
     runs = _names(args.runs, list(GRID), "runs") if args.runs is not None else list(GRID)
     names = _names(args.balls, list(BALLS), "balls") if args.balls is not None else list(presets.BALL_ORDER)
     for k in ("max_iter", "max_outer", "n_basis"):
@@ -170,7 +174,7 @@ def _run(args) -> int:
             settings_txt = f"{s['n_basis']} B-splines, <= {s['max_iter']} BFGS iterations, <= {s['max_outer']} outer"
             log.info(f"  [{k}/{len(runs)}] {run}: {desc}, {settings_txt} ...")
             res = run_sweep(arm, motion, balls, config, out_dir=os.path.join(out, "runs", run), resume=True,
-                            progress=logging.getLogger("jaxpitch.sweep").info)
+                            progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
             qs = res["q"]
             status = [status_name(v) for v in res["status"]]
         labels = _labels(arm, motion.t, qs, names, balls)
@@ -179,6 +183,9 @@ def _run(args) -> int:
         log.info(f"  [{k}/{len(runs)}] {run} ({time.perf_counter() - t0:.0f} s): "
                  + ", ".join(f"{n} {fing[n][0]}" for n in names))
 
+    if not par.is_main:  # process 0 gathered every ball and writes the tables
+        log.info(f"robustness: process {par.process} of {par.processes} done; process 0 writes the outputs")
+        return 0
     csv_text, md_text = _tables(runs, names, results, skipped)
     atomic_write_text(os.path.join(out, "robustness.csv"), csv_text)
     atomic_write_text(os.path.join(out, "robustness.md"), md_text)
