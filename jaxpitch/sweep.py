@@ -45,7 +45,7 @@ amplifies that (1e-6 apart after 16 iterations; a full run may end in another lo
 optimum, docs/model.md "Convergence"). An executable is bound to its
 device (and the compile cache's key names the device on a CPU), so XLA compiles the
 program once, for the first device, and every other device gets that executable
-serialised and loaded onto it (:func:`_retargeted`, ~0.2 s instead of a compile;
+serialised and loaded onto it (:func:`_retargeted`, ~0.7 s instead of a ~5 s compile;
 results bitwise the same, tests/test_parallel.py); where loading fails, each device
 compiles its own copy (in parallel threads). An executable read from the persistent compile
 cache fails to run once serialised again (XLA:CPU, jaxlib 0.10: "Function ..._kernel not
@@ -120,6 +120,12 @@ def _set_aside(path, tag, progress, why):
     os.replace(path, dest)
     if progress:
         progress(f"checkpoint {path} {why}; kept as {dest}; starting afresh")
+
+
+def _save_checkpoint(path, key, host):
+    """Write the stacked host state with its fingerprint ``key`` to ``path``, atomically."""
+    atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
+    logger.debug(f"checkpoint written: {path}")
 
 
 def _checkpoint_state(path, key, like, resume, progress):
@@ -197,22 +203,33 @@ PROGRESS_BALLS_LISTED = 16
 PROGRESS_RUNNING_NAMED = 8
 
 
-def _retargeted(compiled, device, serialized=None):
-    """``compiled`` (a one-device :class:`jax.stages.Compiled`) loaded onto ``device``, or None if it cannot be.
+def _serialized(compiled):
+    """``jax.experimental.serialize_executable.serialize(compiled)``, or None (said at DEBUG) if it fails."""
+    try:
+        from jax.experimental.serialize_executable import serialize
+
+        return serialize(compiled)
+    except Exception as e:  # noqa: BLE001  (any failure: each device compiles its own copy)
+        logger.debug("could not serialise the compiled sweep step (%s: %s)", type(e).__name__, e)
+        return None
+
+
+def _retargeted(serialized, device):
+    """A one-device executable, as :func:`_serialized` gave it, loaded onto ``device``; None if it cannot be.
 
     XLA:CPU binds an executable to its device, and the compile cache's key includes the device, so
     each device would compile the same program again (~5 s here). The machine code is the same for
-    every device of a backend: the executable is serialised (``jax.experimental.serialize_executable``)
-    and loaded with its device replaced (~0.2 s; results bitwise those of the original, tested in
-    tests/test_parallel.py). ``serialized``: ``serialize(compiled)`` made once for every device
-    (None: made here). Any failure (another JAX's internals) returns None: compile instead.
+    every device of a backend: the executable is serialised once (``jax.experimental.serialize_executable``)
+    and loaded with its device replaced (0.16 s to serialise, 0.5 s to load; results bitwise those of
+    the original, tested in tests/test_parallel.py). Any failure (another JAX's internals) returns
+    None: compile instead.
     """
     try:
         from jax.experimental import serialize_executable as se
 
         from jax._src.compiler import get_compile_options
 
-        payload, in_tree, out_tree = serialized or se.serialize(compiled)
+        payload, in_tree, out_tree = serialized
         options = get_compile_options(1, 1, device_assignment=np.asarray([[device]], dtype=object),
                                       backend=device.client)
 
@@ -269,19 +286,14 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         try:
             first = missing[0]
             compiled = {first: lower(first).compile()}
-            serialized, from_cache = None, bool(hits)
-            if from_cache and len(missing) > 1:
+            serialized = None
+            if hits and len(missing) > 1:
                 logger.debug("the compiled sweep step came from the persistent compile cache: compiling it for each "
                              "other device (an executable read from the cache fails to run when serialised again)")
             elif len(missing) > 1:  # serialised once, loaded onto each other device
-                try:
-                    from jax.experimental.serialize_executable import serialize
-
-                    serialized = serialize(compiled[first])
-                except Exception as e:  # noqa: BLE001  (_retargeted then tries, and says why it fails)
-                    logger.debug("could not serialise the compiled sweep step (%s: %s)", type(e).__name__, e)
-            for i in [] if from_cache else missing[1:]:
-                moved = None if devices[i] is None else _retargeted(compiled[first], devices[i], serialized)
+                serialized = _serialized(compiled[first])
+            for i in missing[1:]:
+                moved = None if serialized is None or devices[i] is None else _retargeted(serialized, devices[i])
                 if moved is not None:
                     compiled[i] = moved
                     logger.debug("loaded the compiled sweep step onto %s (compiled for %s)", devices[i], devices[first])
@@ -364,9 +376,9 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
     finished copies, which under vmap cost as much as the others); a ball's group differs from the
     one-device run's, so results agree to rounding and the convergence tolerance, as for ``batch``.
     A device that finishes gets the next task at once: no device waits for the others at the end of
-    an outer iteration. The order is :func:`_priority`. When every ball still running has done outer iteration k
-    (or none runs), the checkpoint (each ball's latest state, whatever its own k) is written and
-    the progress line of outer iteration k is reported (its time: since the previous line).
+    an outer iteration. The order is :func:`_priority`. When every ball still running has done
+    outer iteration k (or none runs), the checkpoint (each ball's latest state, whatever its own k)
+    is written and the progress line of outer iteration k is reported (its time: since the previous line).
     """
     host = jax.tree.map(np.array, host)  # writable: each finished task writes its balls' rows
     balls_host = jax.device_get(stacked)
@@ -402,8 +414,7 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
         if config.progress_every > 0:
             jax.effects_barrier()  # the inner lines so far before the summary
         if path is not None:
-            atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
-            logger.debug(f"checkpoint written: {path}")
+            _save_checkpoint(path, key, host)
         now = time.perf_counter()
         if progress:
             progress(_progress_line(host, names, config, k, now - t_line, now - t_start))
@@ -429,6 +440,14 @@ def _run_queue(arm, motion: Motion, stacked, host, devices, config: OptimizeConf
                     pending.append(b)
         report()
     return host
+
+
+def devices_used(n_balls: int, batch: int, devices: int | None) -> int:
+    """How many of ``devices`` (None: one) :func:`run_sweep` runs ``n_balls`` balls on: no more than their groups
+    of ``batch``, and one device for one ball (the one-device program)."""
+    if devices is None or n_balls <= 1:
+        return 1
+    return min(devices, -(-n_balls // batch))
 
 
 def _device_list(devices) -> tuple | None:
@@ -591,9 +610,9 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
     labels = _ball_labels(names, stacked) if config.progress_every > 0 else None
     if not layout.trivial and layout.processes == 1 and len(names) > 1:  # devices of one process: a queue
         running = int(np.sum(host.status == RUNNING))
-        if running:  # no more devices than balls to run: a device without a task needs no program
-            host = _run_queue(arm, motion, stacked, host, layout.devices[:-(-running // batch)], config, batch, labels,
-                              say, progress, path, key, names)
+        if running:  # a device without a task needs no program
+            used = layout.devices[:devices_used(running, batch, len(layout.devices))]
+            host = _run_queue(arm, motion, stacked, host, used, config, batch, labels, say, progress, path, key, names)
         return _results(host, names)
     one = layout.trivial or layout.processes == 1  # one device, or one ball (nothing to share): the one-device program
     if one:  # the state stays on the device
@@ -624,8 +643,7 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
             jax.effects_barrier()  # the inner lines of this iteration before its summary
         spent = time.perf_counter() - t_iter
         if main and path is not None:
-            atomic_save_npz(path, fingerprint=np.asarray(key), **state_to_arrays(host))
-            logger.debug(f"checkpoint written: {path}")
+            _save_checkpoint(path, key, host)
         if progress:
             progress(_progress_line(host, names, config, int(np.max(host.k)), spent, time.perf_counter() - t_start))
     return _results(host, names)

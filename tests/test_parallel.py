@@ -97,7 +97,7 @@ WORKER = textwrap.dedent('''
         import jaxpitch.sweep as sweep_module
 
         sweep_module._COMPILED.clear()
-        sweep_module._retargeted = lambda compiled, device, serialized=None: None
+        sweep_module._retargeted = lambda serialized, device: None
         save("each", run_sweep(arm, motion, balls, cfg, progress=None, devices=spec["compile_each"]))
     if spec.get("resume"):  # interrupted on one layout, resumed on another (the checkpoint is the gathered state)
         first, then, out_dir = spec["resume"]

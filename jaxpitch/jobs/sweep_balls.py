@@ -238,7 +238,7 @@ def _run(args) -> int:
     from jaxpitch import report
     from jaxpitch.model import default_arm
     from jaxpitch.optimize import REL_GRAD_TOL
-    from jaxpitch.sweep import run_sweep
+    from jaxpitch.sweep import devices_used, run_sweep
 
     par = setup_parallel(args)  # first: the device count and the processes are fixed before any computation
     t_start = time.perf_counter()
@@ -291,7 +291,7 @@ def _run(args) -> int:
         log.info(f"  process {par.process} of {par.processes}: done; process 0 writes the outputs")
         return 0
     report_log = logging.getLogger("jaxpitch.report").info
-    used = 1 if par.devices is None else min(par.devices, -(-len(balls) // args.batch))  # the sweep uses no more
+    used = devices_used(len(balls), args.batch, par.devices)
     kind = jax.local_devices()[0].platform
     where = par.describe() if par.processes > 1 else f"{used} {kind} device{'s' if used > 1 else ''}"
     rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
