@@ -177,13 +177,15 @@ def _run(args) -> int:
                             progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
             qs = res["q"]
             status = [status_name(v) for v in res["status"]]
+        if not par.is_main:  # process 0 holds every ball (gathered) and labels them
+            continue
         labels = _labels(arm, motion.t, qs, names, balls)
         results[run] = dict(source=desc, settings=settings_txt, status=status, labels=labels)
         fing = labels["fingertip"][1]
         log.info(f"  [{k}/{len(runs)}] {run} ({time.perf_counter() - t0:.0f} s): "
                  + ", ".join(f"{n} {fing[n][0]}" for n in names))
 
-    if not par.is_main:  # process 0 gathered every ball and writes the tables
+    if not par.is_main:  # process 0 writes the tables
         log.info(f"robustness: process {par.process} of {par.processes} done; process 0 writes the outputs")
         return 0
     csv_text, md_text = _tables(runs, names, results, skipped)
