@@ -200,6 +200,7 @@ class BFGSResult(NamedTuple):
         alphas: (max_iter,) accepted step lengths, NaN after the end.
         slopes: (max_iter, 2) ``(phi'(0), phi'(alpha))`` of each accepted step,
             NaN after the end (to check the strong Wolfe conditions).
+        carried: the renewed ``carried`` of ``minimize(..., renew=...)``; None without.
     """
 
     y: Any
@@ -214,6 +215,7 @@ class BFGSResult(NamedTuple):
     alphas: jax.Array
     slopes: jax.Array
     inv_hessian: jax.Array
+    carried: Any = None
 
 
 def _gtol(gtol, value, settings: BFGSSettings):
@@ -425,13 +427,15 @@ class _Flat(NamedTuple):
 
     started: whether f(y0) has been evaluated; bfgs: the BFGS state (its H
     already reset by :func:`_direction` for the current search); search,
-    consts: the current line search (:mod:`jaxpitch.linesearch`).
+    consts: the current line search (:mod:`jaxpitch.linesearch`); carried: the
+    renewable part of fn's arguments (``minimize(..., renew=...)``; None without).
     """
 
     started: jax.Array
     bfgs: BFGSState
     search: Any
     consts: Any
+    carried: Any = None
 
 
 def _start_search(state: BFGSState, settings: BFGSSettings):
@@ -448,8 +452,12 @@ def _start_search(state: BFGSState, settings: BFGSSettings):
 
 
 def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int, inv_hessian0=None,
-               inv_hessian0_valid=True, progress_tag=None) -> _Flat:
-    """One evaluation: f(y0) first, then one line-search trial; an iteration ends when its search does."""
+               inv_hessian0_valid=True, progress_tag=None, renew=None) -> _Flat:
+    """One evaluation: f(y0) first, then one line-search trial; an iteration ends when its search does.
+
+    With ``renew`` (:func:`minimize`), fn's arguments are ``(args, fs.carried)`` and the first
+    evaluation's aux renews ``carried`` and scales H_0.
+    """
     if progress_every > 0:  # static: with progress_every == 0 no callback is compiled in
         # Operands: values the loop carries anyway, no new arithmetic, and no device-side test: the
         # host decides what to log. The iterates are then bitwise those without progress (tested in
@@ -462,27 +470,32 @@ def _flat_step(vg, fs: _Flat, args, settings: BFGSSettings, progress_every: int,
                            fs.started, fs.search.i, b.iterations, b.value, b.grad, b.status, *values)
     trial = search_trial(fs.search)
     point = jnp.where(fs.started, fs.bfgs.y + trial * fs.consts.p, fs.bfgs.y)
-    (f, aux), g = vg(point, args)
+    (f, aux), g = vg(point, args if renew is None else (args, fs.carried))
 
     # Only the branch taken runs (a select under vmap): building the first state, finishing an
     # iteration (the H update) and starting the next search were each computed on every
     # evaluation and then selected: ~0.2 ms of small kernels per evaluation of a one-ball
     # minimize on 2 CPU cores (benchmarks/README.md).
     def first(_):
-        return _start_search(_initial_state(fs.bfgs.y, f, aux, g, settings, inv_hessian0, inv_hessian0_valid),
-                             settings)
+        carried, h0 = fs.carried, inv_hessian0
+        if renew is not None:
+            carried, factor = renew(aux, fs.carried)
+            h0 = None if h0 is None else h0 * factor
+        return (*_start_search(_initial_state(fs.bfgs.y, f, aux, g, settings, h0, inv_hessian0_valid), settings),
+                carried)
 
     def trial_made(_):
         search = search_update(fs.search, fs.consts, trial, f, aux, g, c1=settings.c1, c2=settings.c2)
 
         def ended(_):
-            return _start_search(_finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings), settings)
+            return (*_start_search(_finish(fs.bfgs, fs.consts.p, search_result(search, fs.consts), settings),
+                                   settings), fs.carried)
 
         return lax.cond(search_finished(search, settings.ls_max_iter), ended,
-                        lambda _: (fs.bfgs, search, fs.consts), None)
+                        lambda _: (fs.bfgs, search, fs.consts, fs.carried), None)
 
-    state, search, consts = lax.cond(fs.started, trial_made, first, None)
-    return _Flat(started=jnp.ones((), bool), bfgs=state, search=search, consts=consts)
+    state, search, consts, carried = lax.cond(fs.started, trial_made, first, None)
+    return _Flat(started=jnp.ones((), bool), bfgs=state, search=search, consts=consts, carried=carried)
 
 
 def terminate(state: BFGSState, settings: BFGSSettings) -> jax.Array:
@@ -547,6 +560,8 @@ def minimize(
     inv_hessian0: jax.Array | None = None,
     inv_hessian0_valid: jax.Array | bool = True,
     progress_tag: dict | None = None,
+    carried: Any = None,
+    renew: Callable | None = None,
 ) -> BFGSResult:
     """Minimise ``fn(y, args)`` with BFGS (N&W Alg. 6.1) in one ``lax.while_loop``.
 
@@ -589,6 +604,16 @@ def minimize(
             values the program computes anyway (a counter, a leaf of ``args``):
             new arithmetic for a tag can change XLA's fusion, and with it the
             rounding of the iterates.
+        carried, renew: a part of fn's arguments that its first evaluation
+            renews (the paper's weight renewal, which needs the terms at y0,
+            :mod:`jaxpitch.optimize`). With ``renew`` (static), fn is called as
+            ``fn(y, (args, carried))``: the first evaluation with ``carried`` as
+            given, then ``carried, factor = renew(aux0, carried)`` is the
+            ``carried`` of every later evaluation and H_0 is
+            ``factor * inv_hessian0``. fn must make that first evaluation equal
+            to its value at the renewed ``carried`` (f0 and its gradient belong
+            to the problem minimised). One copy of fn in the program serves
+            both; the result's ``carried`` is the renewed one.
 
     Returns:
         :class:`BFGSResult` with the best finite iterate and its status.
@@ -601,19 +626,20 @@ def minimize(
 
     vg = value_and_grad_with_aux(flat_fn, has_aux)
     # The loop's state before any evaluation: shapes from one abstract evaluation.
-    (f_s, aux_s), g_s = jax.eval_shape(vg, y0_flat, args)
+    (f_s, aux_s), g_s = jax.eval_shape(vg, y0_flat, args if renew is None else (args, carried))
     zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
     blank = _initial_state(y0_flat, zeros(f_s), jax.tree_util.tree_map(zeros, aux_s), zeros(g_s), settings,
                            inv_hessian0, inv_hessian0_valid)
     search, consts = search_start(jnp.zeros_like(y0_flat), blank.value, blank.grad, blank.aux, 1.0,
                                   max_step=settings.max_step, active=False)
-    fs = _Flat(started=jnp.zeros((), bool), bfgs=blank, search=search, consts=consts)
+    fs = _Flat(started=jnp.zeros((), bool), bfgs=blank, search=search, consts=consts,
+               carried=None if renew is None else carried)
 
     def cond(s: _Flat):
         return (~s.started) | (~terminate(s.bfgs, settings))
 
     fs = lax.while_loop(cond, lambda s: _flat_step(vg, s, args, settings, progress_every, inv_hessian0,
-                                                   inv_hessian0_valid, progress_tag), fs)
+                                                   inv_hessian0_valid, progress_tag, renew), fs)
     state = fs.bfgs
     status = jnp.where(state.status == RUNNING, MAX_ITERATIONS, state.status).astype(jnp.int32)
     return BFGSResult(
@@ -629,4 +655,5 @@ def minimize(
         alphas=state.alphas,
         slopes=state.slopes,
         inv_hessian=state.inv_hessian,
+        carried=fs.carried,
     )

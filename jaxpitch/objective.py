@@ -369,7 +369,28 @@ def objective(y, args: ObjectiveArgs):
       args: :class:`ObjectiveArgs`.
     """
     tr = terms_of_arm(args.arm, args.trunk, args.t, arm_motion(y, args), args.ball, args.settings)
-    weighted = args.weights * tr.values
+    return _weighed(tr, args.weights)
+
+
+def objective_renewing(y, args: ObjectiveArgs, renew):
+    """:func:`objective`, but where ``renew``, with the weights renewed at y by the paper's rule: ``(E, Aux)``.
+
+    The weights are then :func:`normalise_weights` of this y's terms, held constant for the
+    derivative (so E and its gradient are those of :func:`objective` with those weights): one
+    evaluation both renews the weights of an outer iteration and starts its BFGS loop
+    (:mod:`jaxpitch.optimize`). The weights used are ``normalise_weights(aux.terms, ...)``.
+
+    Args: y: parameters (n,); args: :class:`ObjectiveArgs` (its weights apply where not renew);
+    renew: () bool (may be traced).
+    """
+    tr = terms_of_arm(args.arm, args.trunk, args.t, arm_motion(y, args), args.ball, args.settings)
+    renewed = jax.lax.stop_gradient(normalise_weights(tr.values, args.t[-1] - args.t[0], args.settings))
+    return _weighed(tr, jnp.where(renew, renewed, args.weights))
+
+
+def _weighed(tr: Terms, weights):
+    """``(E, Aux)`` of the terms ``tr`` under ``weights`` (5,): E = sum W_k J_k, eq. (4)."""
+    weighted = weights * tr.values
     aux = Aux(terms=tr.values, weighted=weighted, release_index=tr.release_index,
               release_speed=tr.release_speed, release_time=tr.release_time, peak_torque=tr.peak_torque)
     return jnp.sum(weighted), aux

@@ -40,7 +40,7 @@ from jaxpitch.checks import require_float64
 from jaxpitch.kinematics import check_arm
 from jaxpitch.motion import Motion
 from jaxpitch.objective import (
-    Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, terms_of_arm,
+    Aux, N_TERMS, ObjectiveSettings, make_args, motion_from_y, n_params, normalise_weights, objective, objective_renewing,
 )
 
 #: Relative gradient ||grad E||_inf / |E| [1/rad] below which an inner loop has
@@ -174,10 +174,23 @@ class Result(NamedTuple):
     weight_history: jax.Array
 
 
-def _scaled(y, args_scale):
-    args, scale = args_scale
-    e, aux = objective(y, args)
-    return e / scale, aux
+def _scaled(y, args_carried):
+    """E(y) / scale and the Aux, for BFGS: ``args_carried = (args, (weights, scale, renew))``.
+
+    With renew (the inner loop's first evaluation, at y = 0): the weights renewed at y by the
+    paper's rule and scale = E itself (so the value is 1), both held constant for the gradient
+    (:func:`jaxpitch.objective.objective_renewing`); :func:`_renewed` then carries them to every
+    later evaluation.
+    """
+    args, (weights, scale, renew) = args_carried
+    e, aux = objective_renewing(y, dataclasses.replace(args, weights=weights), renew)
+    return e / jnp.where(renew, jax.lax.stop_gradient(e), scale), aux
+
+
+def _renewed(aux, duration, settings: ObjectiveSettings):
+    """The ``(weights, scale, renew)`` that :func:`_scaled`'s renewing evaluation used, from its aux."""
+    w = normalise_weights(aux.terms, duration, settings)
+    return w, jnp.sum(aux.weighted), jnp.zeros((), bool)
 
 
 def outer_init(arm, motion: Motion, ball, config: OptimizeConfig = OptimizeConfig()) -> OuterState:
@@ -236,22 +249,26 @@ def _outer_iteration(arm, t, ball, state: OuterState, config: OptimizeConfig, ba
     s = config.objective
     q, k = state.q, state.k
     args = make_args(arm, Motion(t=t, q=q), ball, s, weights=jnp.ones(N_TERMS, q.dtype))
-    # The terms at y = 0 give both the renewed weights and E(0) = sum W_k J_k:
-    # no separate objective evaluation.
-    vals = terms_of_arm(arm, args.trunk, t, args.arm0, ball, s).values
-    w = normalise_weights(vals, t[-1] - t[0], s)
-    args = dataclasses.replace(args, weights=w)
-    e0 = jnp.sum(w * vals)
     n = n_params(args)
     warm = (k > 0) & config.warm_start & jnp.all(jnp.isfinite(state.inv_hessian))
-    ratio = jnp.where(warm, e0 / state.scale, 1.0)  # H of E/e0 = (e0 / scale) H of E/scale
-    h0 = jnp.where(warm, state.inv_hessian * ratio, jnp.eye(n, dtype=q.dtype))
+
+    # BFGS's first evaluation (y = 0) renews the weights from its own terms and gives E(0) = sum W_k J_k,
+    # the scale of this loop's E: no separate evaluation of the terms (one copy of the objective in the
+    # compiled program: the sweep's compile ~1 s shorter). A warm H is rescaled by E(0) / the previous
+    # scale, as H of E/e0 = (e0 / scale) H of E/scale.
+    def renew(aux, _carried):
+        w, e0, off = _renewed(aux, t[-1] - t[0], s)
+        return (w, e0, off), jnp.where(warm, e0 / state.scale, 1.0)
+
     tag = None
     if config.progress_every > 0:  # static: names the inner progress lines; k + 1 is computed anyway
         tag = ({} if ball_labels is None else {"ball": (ball.mass, tuple(ball_labels))}) | {"outer": k + 1}
-    res = bfgs.minimize(_scaled, jnp.zeros(n, q.dtype), (args, e0), config.inner, has_aux=True,
-                        progress_every=config.progress_every, inv_hessian0=h0, inv_hessian0_valid=warm,
-                        progress_tag=tag)
+    unrenewed = (jnp.ones(N_TERMS, q.dtype), jnp.ones((), q.dtype), jnp.ones((), bool))
+    res = bfgs.minimize(_scaled, jnp.zeros(n, q.dtype), args, config.inner, has_aux=True,
+                        progress_every=config.progress_every, inv_hessian0=jnp.where(warm, state.inv_hessian,
+                                                                                     jnp.eye(n, dtype=q.dtype)),
+                        inv_hessian0_valid=warm, progress_tag=tag, carried=unrenewed, renew=renew)
+    w, e0, _ = res.carried
     new_q = motion_from_y(res.y, args).q
     change = jnp.max(jnp.abs(new_q - q))
     rel_grad = res.grad_norm / jnp.where(res.value != 0, jnp.abs(res.value), 1.0)

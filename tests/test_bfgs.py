@@ -374,3 +374,43 @@ def test_warm_start_from_an_inverse_hessian():
                                       inv_hessian0_valid=False))(start)
     assert int(flag.iterations) == int(again.iterations)
     np.testing.assert_array_equal(np.asarray(flag.y), np.asarray(again.y))
+
+
+def _renewed_rosen(y, args_carried):
+    """c * rosen(y), where renew: c = 1 / (1 + rosen(y)) at this y, held constant for the gradient."""
+    _, (c, renew) = args_carried
+    r = rosen(y, None)
+    return jnp.where(renew, jax.lax.stop_gradient(1.0 / (1.0 + r)), c) * r, r
+
+
+#: H_0 factor returned by the renewal in the test below.
+RENEW_FACTOR = 2.0
+
+
+def test_renewed_arguments_after_the_first_evaluation():
+    """renew: the run equals one started with the renewed arguments and H_0 scaled, and reports them.
+
+    Without the renewal the carried c = 0 makes f = 0 and y0 stationary: the run would stop at once.
+    """
+    settings = BFGSSettings(gtol=1e-9, max_iter=300)
+    y0 = jnp.array([-1.2, 1.0])
+    h0 = 0.01 * jnp.eye(2)
+
+    def renew(aux, _carried):
+        return (1.0 / (1.0 + aux), jnp.zeros((), bool)), RENEW_FACTOR
+
+    res = jax.jit(lambda y: minimize(_renewed_rosen, y, None, settings, has_aux=True, inv_hessian0=h0,
+                                     carried=(jnp.zeros(()), jnp.ones((), bool)), renew=renew))(y0)
+    c = 1.0 / (1.0 + float(rosen(y0, None)))
+    ref = jax.jit(lambda y: minimize(lambda v, a: _renewed_rosen(v, (a, (c, False))), y, None, settings,
+                                     has_aux=True, inv_hessian0=RENEW_FACTOR * h0))(y0)
+    assert int(res.status) == CONVERGED == int(ref.status)
+    assert int(res.iterations) == int(ref.iterations) > 10
+    assert int(res.evaluations) == int(ref.evaluations)
+    np.testing.assert_allclose(np.asarray(res.y), np.ones(2), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(res.y), np.asarray(ref.y), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(res.history), np.asarray(ref.history), rtol=1e-12,
+                               atol=1e-12 * float(ref.history[0]))  # the last values are ~1e-14
+    np.testing.assert_allclose(float(res.carried[0]), c, rtol=1e-15)
+    assert not bool(res.carried[1])
+    assert ref.carried is None  # nothing renewed, nothing reported

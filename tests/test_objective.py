@@ -14,11 +14,14 @@ from jaxpitch.model import default_arm
 from jaxpitch.motion import Motion, default_motion, derivatives
 from jaxpitch.objective import (
     ObjectiveSettings, bspline_basis, continuous_release, make_args, motion_from_y, n_params, normalise_weights,
-    objective, terms,
+    objective, objective_renewing, terms,
 )
 
 RATIO_RTOL = 1e-9
 GRAD_RTOL = 1e-5  # central differences with a 1e-4 step on a smooth objective
+#: objective_renewing against objective with the same weights given: the same arithmetic in another
+#: program (XLA may fuse it otherwise), relative to |E| and to max |grad E|.
+RENEW_RTOL = 1e-12
 
 #: One xdist worker runs this module, so the shared compiled functions below are built once.
 pytestmark = pytest.mark.xdist_group("objective")
@@ -112,6 +115,32 @@ def test_objective_gradient_against_finite_differences(setup):
         cd = lambda h: (e(y0 + h * d) - e(y0 - h * d)) / (2 * h)  # noqa: E731
         fd = (4 * cd(0.5) - cd(1.0)) / 3  # Richardson: central difference to O(h^4)
         assert abs(float(jnp.dot(g, d)) - float(fd)) <= GRAD_RTOL * abs(float(fd))
+
+
+_renewing_value_and_grad = jax.jit(jax.value_and_grad(lambda y, args, renew: objective_renewing(y, args, renew),
+                                                     has_aux=True))
+
+
+def test_renewing_objective_is_the_objective_at_the_weights_renewed_there(setup):
+    """renew: E and its gradient are objective's with normalise_weights of this y's terms, held constant.
+
+    A gradient through the renewed weights (no stop_gradient) would differ: the weights depend on y.
+    """
+    _, m, _, args = setup
+    y = jnp.asarray(np.random.default_rng(3).normal(size=n_params(args))) * 0.01
+    ones = dataclasses.replace(args, weights=jnp.ones_like(args.weights))
+    (e_r, aux_r), g_r = _renewing_value_and_grad(y, ones, jnp.asarray(True))
+    w = normalise_weights(aux_r.terms, float(m.t[-1] - m.t[0]))
+    assert not np.allclose(np.asarray(w), 1.0)  # the weights were renewed, not those given
+    e, g = _value_and_grad(y, dataclasses.replace(args, weights=w))
+    np.testing.assert_allclose(float(e_r), float(e), rtol=RENEW_RTOL)
+    np.testing.assert_allclose(np.asarray(g_r), np.asarray(g), rtol=0, atol=RENEW_RTOL * float(jnp.max(jnp.abs(g))))
+    np.testing.assert_allclose(np.asarray(aux_r.weighted), np.asarray(w * aux_r.terms), rtol=RENEW_RTOL)
+    # renew False: the weights given
+    (e_k, _), g_k = _renewing_value_and_grad(y, args, jnp.asarray(False))
+    e, g = _value_and_grad(y, args)
+    np.testing.assert_allclose(float(e_k), float(e), rtol=RENEW_RTOL)
+    np.testing.assert_allclose(np.asarray(g_k), np.asarray(g), rtol=0, atol=RENEW_RTOL * float(jnp.max(jnp.abs(g))))
 
 
 def test_bad_settings_raise():
