@@ -68,6 +68,7 @@ whatever the device or process count, so a run may resume with another.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -83,7 +84,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxpitch.balls import stack_balls
-from jaxpitch.files import atomic_save_npz
+from jaxpitch.files import atomic_save_npz, atomic_write_bytes
 from jaxpitch.log import format_seconds
 from jaxpitch.motion import Motion
 from jaxpitch.optimize import (
@@ -248,14 +249,58 @@ def _retargeted(serialized, device):
         return None
 
 
+#: File name prefix of the serialised sweep step kept beside JAX's persistent compile cache (:func:`_stored_path`).
+STORED_STEP_PREFIX = "jaxpitch-sweep-step-"
+
+
+def _stored_path(lowered, device) -> str | None:
+    """Where the serialised step of ``lowered`` is kept in the persistent compile cache's folder; None without one.
+
+    JAX's cache keys an executable by its devices too, and the executable it reads back cannot be
+    serialised again (see :func:`_compiled_steps`), so a warm run on n devices would find the first
+    device's program and compile it again for the others (~3.5 s here). The first compile therefore
+    also keeps its serialised payload (:func:`_serialized`, ~1.6 MB) under a name from the program's
+    text and what else shapes its machine code (jax, jaxlib, ``XLA_FLAGS``, the backend).
+    """
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder:
+        return None
+    import jaxlib
+
+    digest = hashlib.sha256()
+    for part in (jax.__version__, jaxlib.__version__, os.environ.get("XLA_FLAGS", ""), device.platform,
+                 device.client.platform_version, lowered.as_text()):
+        digest.update(part.encode() + b"\0")
+    return os.path.join(folder, f"{STORED_STEP_PREFIX}{digest.hexdigest()[:40]}.bin")
+
+
+def _stored(path, compiled):
+    """The payload kept at ``path`` in :func:`_serialized`'s form (its trees from ``compiled``), or None."""
+    try:
+        with open(path, "rb") as f:
+            payload = f.read()
+    except OSError:
+        return None
+    return payload, jax.tree.flatten(compiled.args_info)[1], compiled.out_tree
+
+
+def _store(path, serialized) -> None:
+    """Keep ``serialized``'s payload at ``path`` (atomically; a failure is said at DEBUG and changes nothing else)."""
+    try:
+        atomic_write_bytes(path, serialized[0])
+    except OSError as e:
+        logger.debug("could not keep the serialised sweep step at %s (%s)", path, e)
+
+
 def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say, devices):
     """The compiled :func:`_sweep_step` for each ``args`` of ``per_device`` (on ``devices[i]``; None: unplaced).
 
     From memory, or compiled now: lowered and compiled by XLA once, for the first device; the other
-    devices get that executable loaded onto them (:func:`_retargeted`; where that fails, or where the
-    first device's program came from the persistent compile cache, whose executables fail to run once
-    serialised again, the program is lowered for each of them and XLA compiles those in parallel
-    threads, or reads them from the cache). Compiling says so before and after
+    devices get that executable loaded onto them (:func:`_retargeted`). Where the first device's program
+    came from the persistent compile cache (whose executables fail to run once serialised again), the
+    payload that its first compile kept beside the cache is loaded instead (:func:`_stored_path`). Where
+    neither works, the program is lowered for each other device and XLA compiles those in parallel
+    threads, or reads them from the cache. Compiling says so before and after
     (with the duration: tracing and XLA, and whether XLA's program came from the persistent compile cache).
     """
     keys = []
@@ -285,18 +330,30 @@ def _compiled_steps(per_device, config: OptimizeConfig, batch: int, labels, say,
         jax.monitoring.register_event_listener(on_event)
         try:
             first = missing[0]
-            compiled = {first: lower(first).compile()}
+            lowered = lower(first)
+            compiled = {first: lowered.compile()}
             serialized = None
-            if hits and len(missing) > 1:
-                logger.debug("the compiled sweep step came from the persistent compile cache: compiling it for each "
-                             "other device (an executable read from the cache fails to run when serialised again)")
-            elif len(missing) > 1:  # serialised once, loaded onto each other device
-                serialized = _serialized(compiled[first])
+            if len(missing) > 1:  # serialised once (or as kept by the first compile), loaded onto each other device
+                path = None if devices[first] is None else _stored_path(lowered, devices[first])
+                if hits:  # an executable read from the cache fails to run when serialised again
+                    serialized = None if path is None else _stored(path, compiled[first])
+                    if serialized is None:
+                        logger.debug("the compiled sweep step came from the persistent compile cache and no "
+                                     "serialised copy was kept beside it: compiling it for each other device")
+                else:
+                    serialized = _serialized(compiled[first])
+                    if serialized is not None and path is not None:
+                        _store(path, serialized)
             for i in missing[1:]:
                 moved = None if serialized is None or devices[i] is None else _retargeted(serialized, devices[i])
                 if moved is not None:
                     compiled[i] = moved
                     logger.debug("loaded the compiled sweep step onto %s (compiled for %s)", devices[i], devices[first])
+                elif hits and serialized is not None:  # the kept copy does not load (corrupt, truncated): drop it
+                    logger.debug("the serialised sweep step kept at %s does not load; removed", path)
+                    serialized = None
+                    with contextlib.suppress(OSError):
+                        os.remove(path)
             rest = [i for i in missing[1:] if i not in compiled]
             if len(rest) == 1:
                 compiled[rest[0]] = lower(rest[0]).compile()

@@ -93,6 +93,20 @@ WORKER = textwrap.dedent('''
         sweep_module._COMPILED.clear()
         jax.clear_caches()  # and JAX's own in-memory executables
         save("cached", run_sweep(arm, motion, balls, cfg, progress=cached_lines.append, devices=spec["cached"]))
+    corrupt_lines, stored = [], {}
+    if spec.get("corrupt"):  # the serialised copy kept beside the cache truncated: the others compile, it is removed
+        import glob, os
+        import jaxpitch.sweep as sweep_module
+
+        kept = lambda: glob.glob(os.path.join(spec["cache"], sweep_module.STORED_STEP_PREFIX + "*"))  # noqa: E731
+        stored["before"] = len(kept())
+        for name in kept():
+            with open(name, "r+b") as f:
+                f.truncate(os.path.getsize(name) // 2)
+        sweep_module._COMPILED.clear()
+        jax.clear_caches()
+        save("corrupt", run_sweep(arm, motion, balls, cfg, progress=corrupt_lines.append, devices=spec["corrupt"]))
+        stored["after"] = len(kept())
     if spec.get("compile_each"):  # the fallback: each device compiles the program itself
         import jaxpitch.sweep as sweep_module
 
@@ -110,7 +124,8 @@ WORKER = textwrap.dedent('''
                       "local": [str(d) for d in jax.local_devices()], "all": len(jax.devices()),
                       "loaded": [m for m in Record.lines if m.startswith("loaded the compiled")],
                       "not_loaded": [m for m in Record.lines if m.startswith("could not load")],
-                      "cached_compile": [m for m in cached_lines if m.startswith("compiled")]}))
+                      "cached_compile": [m for m in cached_lines if m.startswith("compiled")],
+                      "corrupt_compile": [m for m in corrupt_lines if m.startswith("compiled")], "stored": stored}))
 ''')
 
 
@@ -146,12 +161,12 @@ def assert_same(got, ref, what):
 def two_devices(tmp_path_factory):
     """One process with 2 CPU devices and a persistent compile cache: the one-device program (reference), the balls
     over 2 devices (XLA compiles once, the executable is loaded onto the second device), the same again with the
-    first device's program read from the cache, with each device compiling, and a run interrupted on 2 devices and
-    resumed on one."""
+    first device's program read from the cache (the second's loaded from the copy kept beside the cache), again with
+    that copy truncated, with each device compiling, and a run interrupted on 2 devices and resumed on one."""
     tmp = tmp_path_factory.mktemp("two_devices")
     spec = {"parallel": {"devices": 2, "processes": None, "coordinator": None, "process_id": None},
             "runs": [["one", None, None], ["two", 2, None]], "compile_each": 2, "resume": [2, None, str(tmp)],
-            "cache": str(tmp / "xla"), "cached": 2}
+            "cache": str(tmp / "xla"), "cached": 2, "corrupt": 2}
     p = subprocess.run(_worker(tmp, spec), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     info = json.loads(p.stdout.strip().splitlines()[-1])
@@ -165,14 +180,20 @@ def test_two_cpu_devices_equal_one_device(two_devices):
     assert set(ref["status"].tolist()) != {-1} and np.all(ref["iterations"] > 0)  # the runs did work
     assert not np.allclose(ref["q"][0], ref["q"][2])  # the balls really differ (a wrong gather would show)
     assert_same(_load(tmp / "two.npz"), ref, "3 balls over 2 devices")
-    # XLA compiled the step once: the second device ran that executable, loaded onto it (jaxpitch.sweep._retargeted)
-    assert info["not_loaded"] == [] and len(info["loaded"]) == 1, info
-    assert f"onto {info['local'][1]} " in info["loaded"][0], info
+    # XLA compiled the step once: the second device ran that executable, loaded onto it (jaxpitch.sweep._retargeted);
+    # in the run from the persistent cache it was loaded again, from the copy the first compile kept beside the cache
+    # (the cached executable itself fails to run once serialised again: "Function ..._kernel not found")
+    assert len(info["loaded"]) == 2, info
+    assert len(info["not_loaded"]) == 1 and "truncated" in info["not_loaded"][0], info  # the truncated copy's, below
+    assert all(f"onto {info['local'][1]} " in line for line in info["loaded"]), info
     assert_same(_load(tmp / "each.npz"), ref, "3 balls over 2 devices, each device compiling the step")
-    # the first device's program read from the persistent compile cache, the other's compiled (a cached
-    # executable fails to run once serialised again: "Function ..._kernel not found", the bug this guards)
-    assert len(info["cached_compile"]) == 1 and "1 of 2 from the persistent compile cache" in info["cached_compile"][0]
+    assert len(info["cached_compile"]) == 1 and "from the persistent compile cache)" in info["cached_compile"][0]
+    assert "of 2 from" not in info["cached_compile"][0], info  # nothing compiled: one program read, one loaded
     assert_same(_load(tmp / "cached.npz"), ref, "3 balls over 2 devices, the program from the compile cache")
+    # the kept copy truncated: it is removed and the second device compiles its program (equal results)
+    assert info["stored"] == {"before": 1, "after": 0}, info
+    assert len(info["corrupt_compile"]) == 1 and "1 of 2 from the persistent compile cache" in info["corrupt_compile"][0]
+    assert_same(_load(tmp / "corrupt.npz"), ref, "3 balls over 2 devices, the kept copy truncated")
 
 
 def test_an_executable_that_cannot_be_moved_is_compiled_instead():
