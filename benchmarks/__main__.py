@@ -515,6 +515,10 @@ def goals(sections: dict, cfg: Config) -> list[dict]:
         note=pin_skip if pin_both is None and pin_skip else
         ("" if (t1 is None or pin_der is None) else f"vs computeRNEADerivatives alone (it returns tau too): "
                                                     f"{t1 / pin_der:.2f} x"))
+    add("objective value+gradient inside a compiled loop, 1 ball, <= 0.25 x Pinocchio RNEA + RNEA derivatives "
+        "(Python loop, same steps, same run; issue 17)",
+        None if (t_loop is None or pin_both is None) else t_loop / pin_both, 0.25, "<=", "x",
+        note=pin_skip if pin_both is None and pin_skip else "")
     add(f"{cfg.n_balls} balls vmapped <= 4 x one ball: t_{cfg.n_balls} / t_1",
         None if (t1 is None or tb is None) else tb / t1, 4.0, "<=", "x")
     sw = _fig(sections, "optimizer", "sweep_total_including_compile")

@@ -56,9 +56,18 @@ def _start_jax(devices: int):
 
 
 # ------------------------------------------------------------------------------ children (fresh processes)
-def child_sweep(devices: int, quick: bool) -> dict:
-    """One 8-ball sweep on ``devices`` devices: compile and run times, statuses, the motions."""
+def child_sweep(devices: int, quick: bool, cache: str | None = None) -> dict:
+    """One 8-ball sweep on ``devices`` devices: compile and run times, statuses, the motions.
+
+    cache: a persistent compile cache folder (as the jobs' ``--compile-cache``), or None for none. The
+    parent gives the cold run an empty folder and then a warm run the folder the cold run filled.
+    """
     jax = _start_jax(devices)
+    if cache:
+        from jaxpitch.jobs.sweep_balls import setup_compile_cache
+
+        if not setup_compile_cache(cache):
+            raise RuntimeError(f"compile cache {cache}: not usable")
     import numpy as np
 
     from benchmarks.timing import machine
@@ -88,7 +97,7 @@ def child_sweep(devices: int, quick: bool) -> dict:
     res = run_sweep(arm, motion, dict(BALLS), cfg, progress=progress, devices=None if devices == 1 else devices)
     t1 = time.perf_counter()
     return {"devices": devices, "device_list": [str(d) for d in jax.local_devices()], "machine": machine(),
-            "total_s": t1 - t0, "compile_s": marks["compiled"] - marks["compiling"], "run_s": t1 - marks["compiled"],
+            "cache": bool(cache), "total_s": t1 - t0, "compile_s": marks["compiled"] - marks["compiling"], "run_s": t1 - marks["compiled"],
             "status": res["status"].tolist(), "iterations": np.sum(np.maximum(res["iterations"], 0), axis=1).tolist(),
             "evaluations_per_outer": np.maximum(res["evaluations"], 0).tolist(),
             "q": res["q"].tolist()}
@@ -186,12 +195,16 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
               "sections": {}}
     if "sweep" in sections:
         runs = {n: [] for n in devices}
+        warm = {n: [] for n in devices}
         for r in range(repeats):  # interleaved: the machine's drift hits every device count alike
             for n in devices:
-                log(f"[bench_parallel] sweep on {n} device(s), repeat {r + 1}/{repeats} ...")
-                runs[n].append(_spawn(["--child", "sweep", "--devices", str(n)] + (["--quick"] if quick else [])))
-                log(f"  total {runs[n][-1]['total_s']:.1f} s (compile {runs[n][-1]['compile_s']:.1f} s, "
-                    f"run {runs[n][-1]['run_s']:.1f} s)")
+                with tempfile.TemporaryDirectory() as cache:  # cold: an empty cache, as a user's first run
+                    for kind, store in (("cold", runs[n]), ("warm", warm[n])):  # warm: the cache the cold run filled
+                        log(f"[bench_parallel] sweep on {n} device(s), {kind}, repeat {r + 1}/{repeats} ...")
+                        store.append(_spawn(["--child", "sweep", "--devices", str(n), "--cache", cache]
+                                            + (["--quick"] if quick else [])))
+                        log(f"  total {store[-1]['total_s']:.1f} s (compile {store[-1]['compile_s']:.1f} s, "
+                            f"run {store[-1]['run_s']:.1f} s)")
         ref_q = np.asarray(runs[devices[0]][0]["q"])
         figs = {}
         for n, rs in runs.items():
@@ -200,7 +213,14 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
                 "total": stats_of([x["total_s"] for x in rs]), "compile": stats_of([x["compile_s"] for x in rs]),
                 "run": stats_of([x["run_s"] for x in rs]), "status": rs[0]["status"],
                 "iterations": rs[0]["iterations"],
-                "max_abs_q_diff_vs_first": max(float(np.max(np.abs(np.asarray(x["q"]) - ref_q))) for x in rs)}
+                "max_abs_q_diff_vs_first": max(float(np.max(np.abs(np.asarray(x["q"]) - ref_q))) for x in rs + warm[n])}
+            ws = warm[n]
+            figs[f"sweep_{n}_devices_warm"] = {
+                "devices": n, "device_list": ws[0]["device_list"], "device": ws[0]["machine"]["device"],
+                "total": stats_of([x["total_s"] for x in ws]), "compile": stats_of([x["compile_s"] for x in ws]),
+                "run": stats_of([x["run_s"] for x in ws]), "status": ws[0]["status"], "iterations": ws[0]["iterations"],
+                "max_abs_q_diff_vs_first": figs[f"sweep_{n}_devices"]["max_abs_q_diff_vs_first"],
+                "note": "a fresh process reading the persistent compile cache its cold run filled"}
         base = figs[f"sweep_{devices[0]}_devices"]
         derived = {}
         ev = np.asarray(runs[devices[0]][0]["evaluations_per_outer"])  # (balls, outer): the work, ball by ball
@@ -216,6 +236,7 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
             derived[f"speedup_run_{n}_vs_{devices[0]}"] = base["run"]["median_s"] / f["run"]["median_s"]
             derived[f"speedup_total_{n}_vs_{devices[0]}"] = base["total"]["median_s"] / f["total"]["median_s"]
         report["sections"]["sweep"] = {"figures": figs, "derived": derived, "machine": runs[devices[0]][0]["machine"]}
+        report["goals"] = sweep_goals(figs, derived, max(devices))
     if "objective" in sections:
         n = max(devices)
         log(f"[bench_parallel] objective value + gradient per ball on {n} device(s), batches {list(batches)} ...")
@@ -234,6 +255,30 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
         log(f"  {f['total_s']:.1f} s, {f['statuses']}, peak RSS {f['peak_rss_mb']:.0f} MB")
     report["wall_s"] = time.perf_counter() - t_start
     return report
+
+
+#: Issue 17's sweep targets (2 cores): cold end to end, warm end to end, the cold compile [s]; issue 16's speedup.
+SWEEP_GOALS = (("cold 8-ball sweep to convergence, compile included (issue 17)", "", "total", 15.0),
+               ("warm 8-ball sweep (the persistent compile cache filled; issue 17)", "_warm", "total", 6.0),
+               ("the sweep's cold compile (issue 17)", "", "compile", 3.0))
+SPEEDUP_GOAL = 1.7
+
+
+def sweep_goals(figs: dict, derived: dict, n: int) -> list:
+    """Every sweep goal as a ratio (measured / target), from this run's medians on ``n`` devices."""
+    goals = []
+    for text, suffix, part, target in SWEEP_GOALS:
+        f = figs.get(f"sweep_{n}_devices{suffix}")
+        if f is None:
+            continue
+        m = f[part]["median_s"]
+        goals.append(dict(goal=f"{text}, {n} devices <= {target:g} s", measured=m, target=target, ratio=m / target,
+                          met=bool(m <= target), unit="s"))
+    sp = derived.get(f"speedup_total_{n}_vs_1")
+    if sp is not None:
+        goals.append(dict(goal=f"sweep {n} devices vs 1, end to end, >= {SPEEDUP_GOAL:g} x (issue 16)", measured=sp,
+                          target=SPEEDUP_GOAL, ratio=sp / SPEEDUP_GOAL, met=bool(sp >= SPEEDUP_GOAL), unit="x"))
+    return goals
 
 
 def map_run(devices: int) -> dict:
@@ -298,9 +343,15 @@ def table(report: dict) -> str:
                   "|---|---|---|---|---|---|"]
         for f in sw["figures"].values():
             s = lambda k: f"{f[k]['median_s']:.2f} s ({f[k]['min_s']:.2f}-{f[k]['max_s']:.2f})"  # noqa: E731
-            lines.append(f"| {f['devices']} ({', '.join(f['device_list'])}) | {s('total')} | {s('compile')} | {s('run')} "
+            warm = ", warm cache" if f.get("note") else ", cold"
+            lines.append(f"| {f['devices']} ({', '.join(f['device_list'])}{warm}) | {s('total')} | {s('compile')} | {s('run')} "
                          f"| {f['status']} | {f['max_abs_q_diff_vs_first']:.2e} |")
         lines += ["", "speedups: " + ", ".join(f"{k} {v:.2f} x" for k, v in sw["derived"].items()), ""]
+        if report.get("goals"):
+            lines += ["| goal | measured | target | ratio | result |", "|---|---|---|---|---|"]
+            lines += [f"| {g['goal']} | {g['measured']:.2f} {g['unit']} | {g['target']:g} {g['unit']} | {g['ratio']:.3f} "
+                      f"| {'MET' if g['met'] else 'NOT MET'} |" for g in report["goals"]]
+            lines.append("")
     ob = report["sections"].get("objective")
     if ob:
         lines += [f"objective value + gradient per ball ({ob['devices']} devices: {', '.join(ob['device_list'])}):",
@@ -330,9 +381,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=DEFAULT_OUT, help=f"JSON report (default {os.path.relpath(DEFAULT_OUT, ROOT)})")
     p.add_argument("--child", choices=("sweep", "objective"), help=argparse.SUPPRESS)
     p.add_argument("--child-out", help=argparse.SUPPRESS)
+    p.add_argument("--cache", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.child:
-        res = (child_sweep(a.devices[0], a.quick) if a.child == "sweep"
+        res = (child_sweep(a.devices[0], a.quick, a.cache) if a.child == "sweep"
                else child_objective(a.devices[0], a.batches, a.obj_repeats))
         with open(a.child_out, "w") as f:
             json.dump(res, f)

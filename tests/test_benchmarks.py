@@ -40,8 +40,8 @@ EXPECTED = {
     "casadi": {"casadi_value_and_grad_1_ball", "casadi_value_and_grad_1_ball_codegen", "ipopt_exact_1_ball",
                "ipopt_lbfgs_1_ball", "ipopt_exact_2_balls", "ipopt_lbfgs_2_balls"},
 }
-#: Goals: 6 of speed, 2 of memory, 3 of the CasADi peer.
-N_GOALS = 12
+#: Goals: 8 of speed, 2 of memory, 3 of the CasADi peer.
+N_GOALS = 13
 
 
 def _finite(x):
