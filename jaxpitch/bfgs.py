@@ -624,7 +624,10 @@ def minimize(
     def flat_fn(y, a):
         return fn(unravel(y), a)
 
-    vg = value_and_grad_with_aux(flat_fn, has_aux)
+    # Jitted so that its trace is cached: the loop's shapes below and the loop's body trace it with the same
+    # inputs, once (it was traced twice: the sweep step's trace 1.24 -> 0.86 s, its fusions 464 -> 443; the
+    # inner call is inlined by XLA, whose fusion then differs slightly: the iterates at the rounding level).
+    vg = jax.jit(value_and_grad_with_aux(flat_fn, has_aux))
     # The loop's state before any evaluation: shapes from one abstract evaluation.
     (f_s, aux_s), g_s = jax.eval_shape(vg, y0_flat, args if renew is None else (args, carried))
     zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731

@@ -414,3 +414,16 @@ def test_renewed_arguments_after_the_first_evaluation():
     np.testing.assert_allclose(float(res.carried[0]), c, rtol=1e-15)
     assert not bool(res.carried[1])
     assert ref.carried is None  # nothing renewed, nothing reported
+
+
+def test_the_objective_is_traced_once():
+    """minimize traces fn once (its loop's shapes and its body share the trace): compile time, not a result."""
+    traces = []
+
+    def counted(y, args):
+        traces.append(1)  # runs at trace time only
+        return rosen(y, args)
+
+    res = jax.jit(lambda y: minimize(counted, y, None, BFGSSettings(max_iter=5)))(jnp.array([-1.2, 1.0]))
+    assert int(res.iterations) == 5
+    assert len(traces) == 1
