@@ -329,8 +329,6 @@ def _body_forces(mass, com_local, inertia_local, cols, pos, w, v, aw, av):
     return _add(n_a, _cross(w, n_v), _cross(v, f_v)), _add(f_a, _cross(w, f_v)), com, (n_v, f_v)
 
 
-#: Cumulative sum over the 7 arm joints as a matrix (one small product instead of a scan).
-_CUMSUM_ARM = tuple(tuple(float(j <= i) for j in range(N_ARM)) for i in range(N_ARM))
 #: Rows of the 7 arm frames (5..11) that carry the bodies (humerus, forearm, hand; the ball on the hand's).
 _BODY_ROWS = tuple(n - N_TRUNK for n in BODY_FRAMES)
 #: How :func:`arm_newton_euler` is differentiated by default in reverse mode: "adjoint" (the
@@ -342,9 +340,9 @@ _GRADIENTS = ("adjoint", "autodiff")
 def _matrix_rows(mat, xs):
     """mat @ x for each (R, T) array of the list xs, as one product (components side by side).
 
-    The sums over the chain are products with small 0/1 matrices: one library call for all the
-    components of a step (summing rows explicitly instead was measured slower: XLA's fusions
-    then recompute their producers for every row).
+    The sums over the bodies beyond each joint are a product with a small 0/1 matrix: one library
+    call for all the components of a step (summing rows explicitly, or a reverse cumulative sum,
+    was measured slower: XLA's fusions then recompute their producers for every row).
     """
     if len(xs) == 1:
         return [mat @ xs[0]]
@@ -354,8 +352,12 @@ def _matrix_rows(mat, xs):
 
 
 def _prefix(xs):
-    """Cumulative sums over the 7 arm joints (rows) of each (7, T) array of xs: row i = sum_{j <= i} x_j."""
-    return _matrix_rows(jnp.asarray(_CUMSUM_ARM, dtype=xs[0].dtype), list(xs))
+    """Cumulative sums over the 7 arm joints (rows) of each (7, T) array of xs: row i = sum_{j <= i} x_j.
+
+    ``jnp.cumsum`` (one fused reduce-window each): as fast as the product with a triangular matrix
+    over the concatenated components it replaced, with no concatenation (benchmarks/README.md).
+    """
+    return [jnp.cumsum(x, axis=0) for x in xs]
 
 
 def _beyond(xs, body_rows):
@@ -517,14 +519,18 @@ def _arm_adjoint(res: _ArmResiduals, ct: ArmForces, has_ball: bool):
     vel = (res.w, res.v)
     acc = (res.aw, res.av)
 
-    # Lambda_i = sum over the trunk joints and the arm joints j <= i of taub_j S_j, per cotangent set:
-    # one product with the (7, 12) matrix [ones | lower triangle] for every component of every set.
-    lam_mat = jnp.asarray([[1.0] * N_TRUNK + list(r) for r in _CUMSUM_ARM], dtype=dtype)
-
+    # Lambda_i = sum over the trunk joints and the arm joints j <= i of taub_j S_j, per cotangent set: the
+    # trunk's sum plus a cumulative sum over the arm joints, per component (one fused reduction each). It
+    # was one product with the (7, 12) matrix [ones | lower triangle] of the 12 products concatenated:
+    # their concatenation alone cost more than these sums (value + gradient 0.62-0.68 -> 0.57-0.60 ms).
     def lam(tau_bars):
-        xs = [tb * jnp.concatenate([t, a]) for tb in tau_bars for t, a in zip(res.tw + res.tv, res.sw + res.sv)]
-        sums = _matrix_rows(lam_mat, xs)
-        return [(tuple(sums[6 * k:6 * k + 3]), tuple(sums[6 * k + 3:6 * k + 6])) for k in range(len(tau_bars))]
+        out = []
+        for tb in tau_bars:
+            trunk_tb, arm_tb = tb[:N_TRUNK], tb[N_TRUNK:]
+            comps = [jnp.sum(trunk_tb * t, axis=0) + jnp.cumsum(arm_tb * a, axis=0)
+                     for t, a in zip(res.tw + res.tv, res.sw + res.sv)]
+            out.append((tuple(comps[:3]), tuple(comps[3:])))
+        return out
 
     tau_free_bar = ct.tau_free
     if tau_free_bar is None:
