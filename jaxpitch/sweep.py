@@ -49,8 +49,9 @@ serialised and loaded onto it (:func:`_retargeted`, ~0.7 s instead of a ~5 s com
 results bitwise the same, tests/test_parallel.py); where loading fails, each device
 compiles its own copy (in parallel threads). An executable read from the persistent compile
 cache fails to run once serialised again (XLA:CPU, jaxlib 0.10: "Function ..._kernel not
-found"), so on a cache hit the other devices compile theirs, which the cache then keeps: the
-second run of a setting on D devices compiles D - 1 programs, later ones none.
+found"), so the first compile also keeps its serialised payload in the cache's folder
+(:func:`_stored_path`) and a run whose program came from the cache loads that copy onto the other
+devices: a setting's later runs on D devices compile nothing.
 
 Across processes (``jax.distributed``) the ball axis is padded to a multiple of the device count
 (the padding repeats the last ball, starts as finished and is dropped); each process optimises
