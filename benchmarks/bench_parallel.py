@@ -206,21 +206,19 @@ def run(devices=(1, 2), repeats: int = 3, batches=(1, 8, 64), obj_repeats: int =
                         log(f"  total {store[-1]['total_s']:.1f} s (compile {store[-1]['compile_s']:.1f} s, "
                             f"run {store[-1]['run_s']:.1f} s)")
         ref_q = np.asarray(runs[devices[0]][0]["q"])
+
+        def figure(n, rs, q_diff, **extra):  # one device count's cold or warm runs
+            return {"devices": n, "device_list": rs[0]["device_list"], "device": rs[0]["machine"]["device"],
+                    **{part: stats_of([x[f"{part}_s"] for x in rs]) for part in ("total", "compile", "run")},
+                    "status": rs[0]["status"], "iterations": rs[0]["iterations"], "max_abs_q_diff_vs_first": q_diff,
+                    **extra}
+
         figs = {}
         for n, rs in runs.items():
-            figs[f"sweep_{n}_devices"] = {
-                "devices": n, "device_list": rs[0]["device_list"], "device": rs[0]["machine"]["device"],
-                "total": stats_of([x["total_s"] for x in rs]), "compile": stats_of([x["compile_s"] for x in rs]),
-                "run": stats_of([x["run_s"] for x in rs]), "status": rs[0]["status"],
-                "iterations": rs[0]["iterations"],
-                "max_abs_q_diff_vs_first": max(float(np.max(np.abs(np.asarray(x["q"]) - ref_q))) for x in rs + warm[n])}
-            ws = warm[n]
-            figs[f"sweep_{n}_devices_warm"] = {
-                "devices": n, "device_list": ws[0]["device_list"], "device": ws[0]["machine"]["device"],
-                "total": stats_of([x["total_s"] for x in ws]), "compile": stats_of([x["compile_s"] for x in ws]),
-                "run": stats_of([x["run_s"] for x in ws]), "status": ws[0]["status"], "iterations": ws[0]["iterations"],
-                "max_abs_q_diff_vs_first": figs[f"sweep_{n}_devices"]["max_abs_q_diff_vs_first"],
-                "note": "a fresh process reading the persistent compile cache its cold run filled"}
+            q_diff = max(float(np.max(np.abs(np.asarray(x["q"]) - ref_q))) for x in rs + warm[n])
+            figs[f"sweep_{n}_devices"] = figure(n, rs, q_diff)
+            figs[f"sweep_{n}_devices_warm"] = figure(
+                n, warm[n], q_diff, note="a fresh process reading the persistent compile cache its cold run filled")
         base = figs[f"sweep_{devices[0]}_devices"]
         derived = {}
         ev = np.asarray(runs[devices[0]][0]["evaluations_per_outer"])  # (balls, outer): the work, ball by ball
