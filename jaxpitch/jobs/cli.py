@@ -22,7 +22,15 @@ all) queues the balls to N devices of this process (on a CPU one device per core
 --coordinator HOST:PORT --process-id K`` runs one of N cooperating processes
 (:func:`jax.distributed.initialize`; ``--coordinator`` defaults to ``$JAX_COORDINATOR_ADDRESS``).
 An entry point calls :func:`setup_parallel` first, before any computation, and only the process
-where ``is_main`` holds writes outputs.
+where ``is_main`` holds writes outputs. Joining the processes waits at most ``--coordinator-timeout``
+seconds (default :data:`COORDINATOR_TIMEOUT_S`), then fails in one line (exit 2); so does a platform
+JAX cannot start (``JAX_PLATFORMS``).
+
+Interrupts (:func:`run_guarded`): SIGINT (Ctrl-C) and SIGTERM end a job within
+:data:`INTERRUPT_DEADLINE_S` seconds with ONE stderr line ``<name>: interrupted by SIGINT: ...``
+saying what is saved and the command that resumes (a job registers its checkpoints with
+:func:`set_resume_hint` before its long phase), and exit status 128 + the signal's number (130,
+143). A second signal ends the process at once.
 """
 
 from __future__ import annotations
@@ -30,9 +38,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import errno
+import glob
 import logging
+import math
 import os
+import shlex
+import signal
+import socket
 import sys
+import threading
+import time
 import warnings
 
 #: Exit status of bad arguments and bad input files, for every command.
@@ -167,18 +183,260 @@ def one_line_warnings(name: str) -> None:
     warnings.showwarning = show
 
 
+# ------------------------------------------------------------------------------ interrupts
+#: The signals that end a job with its one line: Ctrl-C and the polite kill (a batch system's, ``kill PID``).
+INTERRUPT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: Seconds from a SIGINT / SIGTERM to the end of the process at most: the main thread handles the signal
+#: when a compiled call returns to Python; one that runs longer is cut short, its state is not saved
+#: (the checkpoint on disk, written atomically, is the last finished outer iteration).
+INTERRUPT_DEADLINE_S = 1.5
+
+
+def exit_status_of(signum: int) -> int:
+    """The shell's exit status of a process ended by signal ``signum``: 128 + its number (130, 143)."""
+    return 128 + int(signum)
+
+
+class JobInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during a job; a KeyboardInterrupt, so no ``except Exception`` swallows it."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+@dataclasses.dataclass(frozen=True)
+class ResumeHint:
+    """What an interrupted run of a job leaves (:func:`set_resume_hint`).
+
+    checkpoints: a path or glob pattern of the job's checkpoints; flag: the option that resumes, added
+    to the job's command line unless given there (None: the same command resumes).
+    """
+
+    checkpoints: str
+    flag: str | None = "--resume"
+
+
+#: The hint of the job running now (run_guarded starts each job without one).
+_resume_hint: ResumeHint | None = None
+#: The name of the job running now, for the lines written outside run_guarded's frame.
+_job_name = "jaxpitch"
+#: This process's number in a run of several processes (:func:`setup_parallel`), else 0.
+_this_process = 0
+
+
+def set_resume_hint(checkpoints, flag: str | None = "--resume") -> None:
+    """Register where this job keeps its checkpoints, so an interrupt's line names them and the command to resume.
+
+    Call it before the long phase. ``checkpoints``: a file or a glob pattern (several runs' checkpoints);
+    ``flag``: the option that resumes (None: rerunning the same command resumes).
+    """
+    global _resume_hint
+    _resume_hint = ResumeHint(os.fspath(checkpoints), flag)
+
+
+def command_line(extra: str | None = None) -> str:
+    """The command that started this process, as typed (``sys.orig_argv``), with ``extra`` appended unless given."""
+    argv = list(sys.argv[1:])
+    orig = list(getattr(sys, "orig_argv", []) or [])
+    if orig and len(orig) > len(argv) and orig[len(orig) - len(argv):] == argv:
+        head = orig[:len(orig) - len(argv)]
+    else:
+        head = [os.path.basename(sys.executable), *sys.argv[:1]]
+    if extra and extra not in argv:
+        argv.append(extra)
+    return shlex.join(head + argv)
+
+
+def interrupt_line(name: str, signum: int) -> str:
+    """The one line an interrupted job writes: what is saved and the command that resumes (or reruns) it."""
+    head = f"{name}: interrupted by {signal.Signals(signum).name}"
+    hint = _resume_hint
+    if hint is None:
+        return f"{head}: nothing to resume (no checkpoint is kept); run it again with: {command_line()}"
+    found = sorted(glob.glob(hint.checkpoints)) if glob.has_magic(hint.checkpoints) else (
+        [hint.checkpoints] if os.path.exists(hint.checkpoints) else [])
+    if _this_process:
+        saved = f"process {_this_process} keeps no checkpoint (process 0 keeps the run's)"
+    elif not found:
+        saved = f"no outer iteration had finished, nothing is saved yet ({hint.checkpoints})"
+    elif len(found) == 1:
+        saved = f"the last finished outer iteration is saved in {found[0]}"
+    else:
+        saved = (f"the last finished outer iteration of each run is saved in {len(found)} checkpoints "
+                 f"({hint.checkpoints})")
+    return f"{head}: {saved}; resume with: {command_line(hint.flag)}"
+
+
+def _flush_std_streams(timeout: float = 0.2) -> None:
+    """Flush stdout and stderr, waiting at most ``timeout`` (a writer blocked on a full pipe holds their lock)."""
+    def flush():
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+    t = threading.Thread(target=flush, daemon=True)
+    t.start()
+    t.join(timeout)
+
+
+class _InterruptGuard:
+    """While a job runs: SIGINT / SIGTERM raise :class:`JobInterrupted` in the main thread, and end the process in time.
+
+    A Python signal handler runs only when the main thread is back in Python; a compiled JAX call
+    (C++) may hold it longer. So the C-level handler also wakes a watcher thread (``signal.set_wakeup_fd``)
+    which, :data:`INTERRUPT_DEADLINE_S` after the signal, writes the line itself and ends the process if
+    the main thread has not (or if the interpreter's exit is held up, e.g. by device work in flight or
+    the other processes of a run); it does nothing when control went back to a live caller (a library
+    or a test calling run_guarded). The first signal restores the default handlers: a second one ends
+    the process at once. Off the main thread (where Python allows no handlers) it does nothing.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+        self.active = threading.current_thread() is threading.main_thread()
+        self.lock = threading.Lock()
+        self.written = False
+
+    def __enter__(self):
+        if not self.active:
+            return self
+        self.old = {s: signal.getsignal(s) for s in INTERRUPT_SIGNALS}
+        self.read_fd, self.write_fd = os.pipe()
+        os.set_blocking(self.write_fd, False)
+        try:
+            self.old_fd = signal.set_wakeup_fd(self.write_fd, warn_on_full_buffer=False)
+            for s in INTERRUPT_SIGNALS:
+                signal.signal(s, self._handler)
+        except (ValueError, OSError):  # an embedding without signal support: plain KeyboardInterrupt handling
+            self._close()
+            self.active = False
+            return self
+        threading.Thread(target=self._watch, name="jaxpitch-interrupts", daemon=True).start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.active:
+            for s, h in self.old.items():
+                signal.signal(s, h if h is not None else signal.SIG_DFL)
+            signal.set_wakeup_fd(self.old_fd)
+            self._close()
+        return False
+
+    def _close(self):
+        """Close the wakeup pipe's write end: the watcher reads end of file and stops."""
+        if getattr(self, "write_fd", None) is not None:
+            with contextlib.suppress(OSError):
+                os.close(self.write_fd)
+        self.write_fd = None
+
+    def _handler(self, signum, frame):
+        for s in INTERRUPT_SIGNALS:  # a second signal: the default action, the process ends at once
+            signal.signal(s, signal.SIG_DFL)
+        raise JobInterrupted(signum)
+
+    def report(self, signum: int, *, direct: bool = False) -> int:
+        """Write the interrupt's line once (whoever comes first: the main thread or the watcher); the exit status."""
+        with self.lock:
+            if not self.written:
+                self.written = True
+                text = interrupt_line(self.name, signum) + "\n"
+                if direct:  # the watcher: past Python's buffers, which the stuck main thread may hold
+                    with contextlib.suppress(OSError):
+                        os.write(2, text.encode())
+                else:
+                    sys.stderr.write(text)
+                    sys.stderr.flush()
+        return exit_status_of(signum)
+
+    def _watch(self):
+        try:
+            while True:
+                data = os.read(self.read_fd, 1)
+                if not data:  # the job ended without an interrupt
+                    return
+                if data[0] in INTERRUPT_SIGNALS:
+                    break
+            signum = data[0]
+            time.sleep(INTERRUPT_DEADLINE_S)
+            with self.lock:
+                force = not self.written or not threading.main_thread().is_alive()
+            if force:  # the main thread is stuck in a compiled call, or the interpreter's exit is held up
+                status = self.report(signum, direct=True)
+                _flush_std_streams()
+                os._exit(status)
+        finally:
+            with contextlib.suppress(OSError):
+                os.close(self.read_fd)
+
+
 def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
     """``run(args)`` with the job's logging (:func:`level_of` ``args``) and one-line warnings.
 
-    Bad input becomes one error line and EXIT_BAD_INPUT.
+    Bad input becomes one error line and EXIT_BAD_INPUT; a platform JAX cannot start, one line naming
+    ``JAX_PLATFORMS`` and EXIT_BAD_INPUT; SIGINT / SIGTERM, one line saying what is saved and how to
+    resume (:func:`set_resume_hint`) and 128 + the signal's number (:class:`_InterruptGuard`).
     """
+    global _resume_hint, _job_name, _this_process
+    _resume_hint, _job_name, _this_process = None, name, 0
     one_line_warnings(name)
-    with job_logging(name, level_of(args), indent):
+    with job_logging(name, level_of(args), indent), _InterruptGuard(name) as guard:
         try:
             return run(args)
+        except KeyboardInterrupt as e:  # JobInterrupted, or raised without the guard's handler (off the main thread)
+            status = guard.report(getattr(e, "signum", signal.SIGINT))
+            if _ends_the_process(sys._getframe(1)):
+                # the interpreter's exit would wait for the compiled calls still running on the other devices
+                # (JAX's exit handlers hold the GIL meanwhile, so no thread can cut it short): end now
+                _flush_std_streams()
+                os._exit(status)
+            return status
         except BAD_INPUT as e:
             print(f"{name}: error: {' '.join(str(e).split())}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        except (RuntimeError, AssertionError):
+            problem = backend_problem()
+            if problem is None:
+                raise
+            print(f"{name}: error: {problem}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+
+
+def _ends_the_process(frame) -> bool:
+    """Whether ``frame`` (the job's ``main``) or its caller is the top level of ``__main__``: ``sys.exit(main())``.
+
+    Then the status returned is the process's, and nothing runs after it but the interpreter's exit;
+    a library or a test calling the job gets the status back instead.
+    """
+    for f in (frame, getattr(frame, "f_back", None)):
+        if f is not None and f.f_code.co_name == "<module>" and f.f_globals.get("__name__") == "__main__":
+            return True
+    return False
+
+
+def backend_problem() -> str | None:
+    """Why JAX cannot start its platform (one line naming ``JAX_PLATFORMS``), or None when it can.
+
+    Starts JAX's backend if it has not started: call it where the first computation would.
+    """
+    jax = sys.modules.get("jax")
+    if jax is None:
+        return None
+    try:
+        jax.local_devices()
+        return None
+    except Exception as e:  # noqa: BLE001 - any failure to start a backend: RuntimeError, or JAX's bare assertion
+        why = " ".join(str(e).split()) or f"{type(e).__name__}, no backend could start"
+    try:
+        from jax._src import xla_bridge  # the platforms this JAX has backends for (not public API)
+
+        known = ", ".join(sorted(xla_bridge._backend_factories)) or "none"
+    except Exception:  # noqa: BLE001 - only for the message
+        known = "unknown"
+    setting = os.environ.get("JAX_PLATFORMS")
+    where = (f"JAX_PLATFORMS={setting!r}: JAX cannot start that platform here" if setting is not None
+             else "JAX cannot start a platform here")
+    return (f"{where} ({why[:300]}); platforms this JAX knows: {known} (cpu always runs); "
+            "unset JAX_PLATFORMS or set it to one that this machine has, e.g. JAX_PLATFORMS=cpu")
 
 
 # ------------------------------------------------------------------------------ parallel runs
@@ -212,8 +470,31 @@ def cpu_cores() -> int:
         return os.cpu_count() or 1
 
 
+#: Seconds a process of a multi-process run waits for the others to join (``--coordinator-timeout``).
+COORDINATOR_TIMEOUT_S = 60.0
+#: Seconds between two tries to reach process 0's port while it may still be starting.
+COORDINATOR_RETRY_S = 0.25
+#: Seconds the join itself may take at least, when process 0's port answered just before the deadline.
+JOIN_MIN_S = 5.0
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text}")
+    return value
+
+
 def add_parallel_options(parser: argparse.ArgumentParser) -> None:
-    """``--devices N|all``, ``--processes N``, ``--coordinator HOST:PORT``, ``--process-id K``."""
+    """The options of a run over devices and processes: ``--devices``, ``--processes``, ``--coordinator``, ...
+
+    ``--devices N|all``, ``--processes N``, ``--coordinator HOST:PORT``, ``--process-id K``,
+    ``--coordinator-timeout SECONDS``.
+    """
     g = parser.add_argument_group("parallel runs (the balls sharded over devices and processes)")
     g.add_argument("--devices", type=device_count_arg, default=ALL_DEVICES, metavar="N|all",
                    help="devices the balls are queued to (default all: every GPU, or on a CPU one device per "
@@ -228,6 +509,10 @@ def add_parallel_options(parser: argparse.ArgumentParser) -> None:
                         "$JAX_COORDINATOR_ADDRESS)")
     g.add_argument("--process-id", type=nonnegative_int, default=None, metavar="K",
                    help="with --processes N: this process's number, 0 .. N-1 (0 writes the outputs)")
+    g.add_argument("--coordinator-timeout", type=positive_seconds, default=COORDINATOR_TIMEOUT_S, metavar="SECONDS",
+                   help="with --processes: how long a process waits for the others to join (process 0 to answer, "
+                        f"every process to register) before it fails with one line and exit {EXIT_BAD_INPUT} "
+                        f"(default {COORDINATOR_TIMEOUT_S:g})")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,21 +550,106 @@ def _coordinator_of(text: str) -> str:
     return text
 
 
+def _host_port(coordinator: str) -> tuple[str, int]:
+    host, _, port = coordinator.rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def _check_coordinator_port(coordinator: str, process_id: int, deadline: float, timeout: float) -> None:
+    """Fail in one line (ValueError) where JAX would abort: XLA ends a join that times out with a fatal error.
+
+    Process 0 must be able to listen on the port (JAX's service binds every address, ``[::]:PORT``);
+    another process must reach it, tried again until ``deadline`` (``time.monotonic``; process 0 may
+    start later).
+    """
+    host, port = _host_port(coordinator)
+    if process_id == 0:
+        for family, address in ((socket.AF_INET6, "::"), (socket.AF_INET, "0.0.0.0")):
+            try:
+                with socket.socket(family, socket.SOCK_STREAM) as s:
+                    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as gRPC's own listener
+                    s.bind((address, port))
+                return
+            except OSError as e:
+                if family == socket.AF_INET6 and e.errno in (errno.EAFNOSUPPORT, errno.EADDRNOTAVAIL):
+                    continue  # no IPv6 here: JAX's service then listens on IPv4
+                raise ValueError(f"--coordinator {coordinator}: process 0 cannot listen on port {port} "
+                                 f"({e.strerror or e}; another program or run uses it?); give a free port") from None
+        return
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=max(0.05, min(1.0, deadline - time.monotonic()))):
+                return
+        except OSError as e:
+            why = e.strerror or type(e).__name__
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise ValueError(f"--coordinator {coordinator}: no answer from process 0 within {timeout:g} s ({why}); "
+                             "start process 0 with the same --processes and --coordinator, check the host and "
+                             "port, or raise --coordinator-timeout")
+        time.sleep(min(COORDINATOR_RETRY_S, left))
+
+
+@contextlib.contextmanager
+def _bounded_join(coordinator: str, n_proc: int, process_id: int, wait: float, timeout: float):
+    """End the process with one line and EXIT_BAD_INPUT if the block (joining, first device query) outlasts ``wait`` s.
+
+    JAX's own limit (``initialization_timeout``, set past this one) ends in an XLA fatal error and a
+    stack dump; past the port check the wait is in C++, where no Python exception reaches, so a
+    timer thread writes the line and exits.
+    """
+    done = threading.Event()
+
+    def expire():
+        if done.wait(wait):
+            return
+        who = ("the other processes did not all join" if process_id == 0
+               else "process 0 answers but the run did not form")
+        with contextlib.suppress(OSError):
+            os.write(2, (f"{_job_name}: error: --coordinator {coordinator}: {who} within {timeout:g} s (process "
+                         f"{process_id} of {n_proc}); start all {n_proc} with the same --processes and --coordinator "
+                         "and their own --process-id, or raise --coordinator-timeout\n").encode())
+        _flush_std_streams()
+        os._exit(EXIT_BAD_INPUT)
+
+    threading.Thread(target=expire, name="jaxpitch-join-timeout", daemon=True).start()
+    try:
+        yield
+    finally:
+        done.set()
+
+
+def _require_backend() -> list:
+    """JAX's local devices, starting its backend; ValueError naming ``JAX_PLATFORMS`` when it cannot start."""
+    problem = backend_problem()
+    if problem is not None:
+        raise ValueError(problem)
+    import jax
+
+    return jax.local_devices()
+
+
 def setup_parallel(args) -> Parallel:
     """Set up the devices and processes ``args`` ask for; call it before any computation.
 
     Reads ``args.devices`` (int or ``"all"``), ``args.processes``, ``args.coordinator``,
-    ``args.process_id`` (:func:`add_parallel_options`; a missing attribute: one device, one process).
-    With one device and one process it changes nothing. Otherwise, on a CPU, it sets
-    JAX's device count (``jax_num_cpu_devices``: the requested count, at most one per core), then
-    joins the processes (:func:`jax.distributed.initialize`; on a CPU JAX's gloo collectives carry
-    the gathering), and checks the count against the devices JAX then has. Raises ValueError naming
-    the option (one line and exit 2 under :func:`run_guarded`).
+    ``args.process_id``, ``args.coordinator_timeout`` (:func:`add_parallel_options`; a missing
+    attribute: one device, one process, :data:`COORDINATOR_TIMEOUT_S`). With one device and one
+    process it only starts JAX's backend (a platform it cannot start is a ValueError naming
+    ``JAX_PLATFORMS``). Otherwise, on a CPU, it sets JAX's device count (``jax_num_cpu_devices``: the
+    requested count, at most one per core), then joins the processes (:func:`jax.distributed.initialize`;
+    on a CPU JAX's gloo collectives carry the gathering): process 0's port must be free and the
+    others must reach it, and the whole join takes at most ``coordinator_timeout`` seconds, else one
+    line and exit 2 (past the port check the wait is in C++: the process ends from a timer thread).
+    Then it checks the count against the devices JAX has. Raises ValueError naming the option (one
+    line and exit 2 under :func:`run_guarded`).
     """
+    global _this_process
     devices = getattr(args, "devices", 1)
     processes = getattr(args, "processes", None)
     coordinator = getattr(args, "coordinator", None)
     process_id = getattr(args, "process_id", None)
+    timeout = getattr(args, "coordinator_timeout", COORDINATOR_TIMEOUT_S)
     n_proc = 1 if processes is None else processes
     if n_proc == 1:
         if coordinator is not None or process_id is not None:
@@ -296,6 +666,7 @@ def setup_parallel(args) -> Parallel:
         if process_id >= n_proc:
             raise ValueError(f"--process-id: expected 0 .. {n_proc - 1} (--processes {n_proc}), got {process_id}")
     if devices == 1 and n_proc == 1:
+        _require_backend()
         return Parallel()
     import jax
 
@@ -306,12 +677,23 @@ def setup_parallel(args) -> Parallel:
     except RuntimeError:  # JAX already started in this process (a library caller): its devices are checked below
         pass
     if n_proc > 1:
-        try:
-            jax.distributed.initialize(coordinator, n_proc, process_id)
-        except Exception as e:  # noqa: BLE001 - any failure to join is reported by option, in one line
-            raise ValueError(f"--coordinator {coordinator}: could not join the {n_proc} processes as process "
-                             f"{process_id} ({type(e).__name__}: {' '.join(str(e).split())[:300]})") from None
-    local = jax.local_devices()
+        _this_process = process_id  # an interrupt's line: process 0 keeps the checkpoint
+        deadline = time.monotonic() + timeout
+        _check_coordinator_port(coordinator, process_id, deadline, timeout)
+        # the preemption service's notifier takes SIGTERM in C++, away from the job's one-line interrupt
+        jax.config.update("jax_enable_preemption_service", False)
+        # one deadline for the whole wait; a port that answered just before it leaves the join a few seconds
+        wait = max(deadline - time.monotonic(), min(timeout, JOIN_MIN_S))
+        with _bounded_join(coordinator, n_proc, process_id, wait, timeout):
+            try:
+                jax.distributed.initialize(coordinator, n_proc, process_id,
+                                           initialization_timeout=math.ceil(timeout) + 30)
+            except Exception as e:  # noqa: BLE001 - any failure to join is reported by option, in one line
+                raise ValueError(f"--coordinator {coordinator}: could not join the {n_proc} processes as process "
+                                 f"{process_id} ({type(e).__name__}: {' '.join(str(e).split())[:300]})") from None
+            local = _require_backend()
+    else:
+        local = _require_backend()
     n = len(local) if devices == ALL_DEVICES else devices
     if n > len(local):
         platform = local[0].platform
