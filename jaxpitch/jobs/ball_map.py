@@ -177,6 +177,8 @@ def _run(args) -> int:
         log.warning(f"--initial-motions {name}: skipped, {why} (--capture)")
     config = config_of(mode, progress_every_of(args))
     out = os.path.abspath(args.out)
+    from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
+    set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"))  # one per initial motion
     os.makedirs(out, exist_ok=True)
     stale = remove_stale_temporaries(out)
     if stale:

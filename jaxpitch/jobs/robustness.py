@@ -150,6 +150,8 @@ def _run(args) -> int:
             raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
     balls = {n: BALLS[n] for n in names}
     out = os.path.abspath(args.out)
+    from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
+    set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"), flag=None)  # every run resumes by itself
     os.makedirs(out, exist_ok=True)
     log.info(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
     t0 = time.perf_counter()

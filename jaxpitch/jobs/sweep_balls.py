@@ -36,7 +36,7 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 from jaxpitch.jobs.cli import (  # noqa: E402
     ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
-    setup_parallel,
+    set_resume_hint, setup_parallel,
 )
 from jaxpitch import bfgs, presets  # noqa: E402
 from jaxpitch.plotting import ANIMATION_MAX_FRAMES, ANIMATION_MODES, figure_formats  # noqa: E402
@@ -238,7 +238,7 @@ def _run(args) -> int:
     from jaxpitch import report
     from jaxpitch.model import default_arm
     from jaxpitch.optimize import REL_GRAD_TOL
-    from jaxpitch.sweep import devices_used, run_sweep
+    from jaxpitch.sweep import CHECKPOINT, devices_used, run_sweep
 
     par = setup_parallel(args)  # first: the device count and the processes are fixed before any computation
     t_start = time.perf_counter()
@@ -269,6 +269,7 @@ def _run(args) -> int:
     config = config_of(mode, progress_every_of(args))
     allow_unconverged = args.allow_unconverged or args.quick
     out = os.path.abspath(args.out)
+    set_resume_hint(os.path.join(out, CHECKPOINT))  # an interrupt's line names it and the command that resumes
     os.makedirs(out, exist_ok=True)
     from jaxpitch.files import remove_stale_temporaries
 
