@@ -1,0 +1,184 @@
+"""Interrupts and bounded waits of the jobs: SIGINT / SIGTERM, an unreachable coordinator, a platform JAX lacks.
+
+The jobs run as real subprocesses (tests/job_env.py: XLA's quick compilation; the suite's compile
+cache, tests/conftest.py). An interrupted run must end within a couple of seconds with ONE stderr
+line naming what is saved and the command that resumes, exit 128 + the signal's number, and leave
+the checkpoint of its last finished outer iteration, from which that command goes on.
+"""
+
+import os
+import pathlib
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from job_env import quick_compile_env
+
+from jaxpitch.jobs import cli
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: tests/test_faults.py's kill test's settings (the suite's compile cache serves both): 3 outer iterations,
+#: none converges; an outer iteration takes ~1 s at XLA's -O0, so a signal sent on reading a progress
+#: line lands inside the next one.
+SWEEP_ARGS = ["--balls", "golf", "--ball", "medicine:1.0:0.10", "--n-basis", "4", "--max-iter", "100",
+              "--max-outer", "3", "--no-animation"]
+#: From the signal to the end of the process at most [s]: the deadline plus a margin for a loaded machine.
+LATENCY_S = cli.INTERRUPT_DEADLINE_S + 1.5
+
+
+def _env(**extra):
+    return quick_compile_env(JAXPITCH_CACHE_DIR=os.environ["JAXPITCH_CACHE_DIR"], PYTHONUNBUFFERED="1", **extra)
+
+
+def _interrupt(command, sig, on):
+    """Run ``command``, send ``sig`` when a stdout line starts with ``on``: (rc, stdout, stderr lines, s to exit)."""
+    p = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    lines = []
+    try:
+        for line in p.stdout:
+            lines.append(line)
+            if line.strip().startswith(on):
+                sent = time.monotonic()
+                p.send_signal(sig)
+                break
+        else:
+            pytest.fail(f"no line {on!r} in the job's output:\n{''.join(lines)}\n{p.stderr.read()[-3000:]}")
+        rest, err = p.communicate(timeout=60)
+        return p.returncode, "".join(lines) + rest, err.strip().splitlines(), time.monotonic() - sent
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def _one_interrupt_line(err, sig_name, checkpoint):
+    """The stderr of an interrupted run: no traceback, one interrupt line naming the checkpoint; its resume command."""
+    assert not any("Traceback" in ln for ln in err), "\n".join(err)
+    said = [ln for ln in err if "interrupted" in ln]
+    assert len(said) == 1 and said[0] == err[-1], "\n".join(err)
+    line = said[0]
+    assert line.startswith(f"sweep_balls: interrupted by {sig_name}: the last finished outer iteration is saved in "
+                           f"{checkpoint}; resume with: "), line
+    command = shlex.split(line.split("resume with: ", 1)[1])
+    assert command[-1] == "--resume" and command.count("--resume") == 1, line
+    return command
+
+
+def test_sigint_then_sigterm_then_resume_to_the_end(tmp_path):
+    out = tmp_path / "run"
+    checkpoint = out / "checkpoint.npz"
+    first = [sys.executable, "-m", "experiments.sweep_balls", *SWEEP_ARGS, "--out", str(out)]
+    # Ctrl-C inside outer iteration 2: the checkpoint stays that of outer iteration 1
+    rc, stdout, err, latency = _interrupt(first, signal.SIGINT, on="outer 1/3")
+    assert rc == 130 and latency < LATENCY_S, (rc, latency, err)
+    resume = _one_interrupt_line(err, "SIGINT", checkpoint)
+    with np.load(checkpoint) as f:
+        assert f["k"].tolist() == [1, 1]
+    assert "outer 2/3" not in stdout
+    # the printed command resumes; SIGTERM inside its outer iteration 3 keeps outer iteration 2
+    rc, stdout, err, latency = _interrupt(resume, signal.SIGTERM, on="outer 2/3")
+    assert rc == 143 and latency < LATENCY_S, (rc, latency, err)
+    assert "resuming from" in stdout and "1 outer iteration(s) done" in stdout
+    assert _one_interrupt_line(err, "SIGTERM", checkpoint) == resume  # --resume given once, not twice
+    with np.load(checkpoint) as f:
+        assert f["k"].tolist() == [2, 2]
+    # the same command again goes on to the end: outputs written, exit 3 (no ball converges in 100 iterations)
+    done = subprocess.run(resume, cwd=ROOT, capture_output=True, text=True, env=_env(), timeout=300)
+    assert done.returncode in (0, 3), done.stderr[-3000:]
+    assert "resuming from" in done.stdout and "2 outer iteration(s) done" in done.stdout, done.stdout
+    assert (out / "table3.csv").exists() and not [p for p in out.iterdir() if ".tmp" in p.name]
+    assert "Traceback" not in done.stderr
+
+
+def test_sigint_restores_the_default_handler_and_reports_once(tmp_path, capsys):
+    """In-process: the first SIGINT raises in the job, restores SIG_DFL (a second one kills), one line, 130."""
+    before = {s: signal.getsignal(s) for s in cli.INTERRUPT_SIGNALS}
+    seen = {}
+    checkpoint = tmp_path / "checkpoint.npz"
+    checkpoint.write_bytes(b"saved")
+
+    def run(_args):
+        cli.set_resume_hint(checkpoint)
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(10)  # the handler raises here
+        except KeyboardInterrupt as e:
+            seen.update({s: signal.getsignal(s) for s in cli.INTERRUPT_SIGNALS}, error=e)
+            raise
+        return 0
+
+    t0 = time.monotonic()
+    rc = cli.run_guarded("sweep_balls", run, None)
+    assert rc == 130 and time.monotonic() - t0 < 2
+    assert isinstance(seen["error"], cli.JobInterrupted) and seen["error"].signum == signal.SIGINT
+    assert seen[signal.SIGINT] == signal.SIG_DFL and seen[signal.SIGTERM] == signal.SIG_DFL
+    assert {s: signal.getsignal(s) for s in cli.INTERRUPT_SIGNALS} == before  # a caller's handlers come back
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0], err
+    assert err[0].startswith(f"sweep_balls: interrupted by SIGINT: the last finished outer iteration is saved in "
+                             f"{checkpoint}; resume with: "), err
+    # SIGTERM, a job without a checkpoint: 143 and a line that says so
+    rc = cli.run_guarded("reconstruct", lambda _a: (os.kill(os.getpid(), signal.SIGTERM), time.sleep(10)), None)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 143 and len(err) == 1 and err[0].startswith("reconstruct: interrupted by SIGTERM: nothing to resume")
+    # past the deadline the watcher leaves a live caller (this test process) alone
+    time.sleep(cli.INTERRUPT_DEADLINE_S + 0.3)
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_coordinator_fails_in_one_line_within_the_timeout(tmp_path):
+    port = _closed_port()
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "experiments.sweep_balls", "--processes", "2", "--coordinator",
+                        f"127.0.0.1:{port}", "--process-id", "1", "--coordinator-timeout", "3", "--balls", "golf",
+                        "--out", str(tmp_path / "out")], cwd=ROOT, capture_output=True, text=True, env=_env(),
+                       timeout=60)
+    took = time.monotonic() - t0
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == cli.EXIT_BAD_INPUT and took < 15, (p.returncode, took, p.stderr[-2000:])
+    assert len(err) == 1 and err[0].startswith(f"sweep_balls: error: --coordinator 127.0.0.1:{port}: no answer from "
+                                               "process 0 within 3 s"), err
+
+
+def test_a_coordinator_port_in_use_or_closed_is_named_before_jax_joins():
+    """In-process, the checks before jax.distributed.initialize (whose timeout is an XLA fatal error)."""
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        port = listener.getsockname()[1]
+        with pytest.raises(ValueError, match=f"--coordinator 127.0.0.1:{port}: process 0 cannot listen on port {port}"):
+            cli._check_coordinator_port(f"127.0.0.1:{port}", 0, time.monotonic() + 1, 1)
+        cli._check_coordinator_port(f"127.0.0.1:{port}", 1, time.monotonic() + 1, 1)  # process 0 answers
+    t0 = time.monotonic()
+    with pytest.raises(ValueError, match="no answer from process 0 within 0.5 s"):
+        cli._check_coordinator_port(f"127.0.0.1:{port}", 1, time.monotonic() + 0.5, 0.5)
+    assert 0.5 <= time.monotonic() - t0 < 2
+
+
+def test_a_platform_jax_cannot_start_is_one_line(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "experiments.sweep_balls", "--balls", "golf", "--out",
+                        str(tmp_path / "out")], cwd=ROOT, capture_output=True, text=True,
+                       env=_env(JAX_PLATFORMS="bogus"), timeout=60)
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == cli.EXIT_BAD_INPUT and len(err) == 1, p.stderr[-2000:]
+    assert err[0].startswith("sweep_balls: error: JAX_PLATFORMS='bogus': ") and "cpu" in err[0], err
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "soon"])
+def test_bad_coordinator_timeout_is_one_line(tmp_path, capsys, value):
+    from jaxpitch.jobs import sweep_balls
+
+    with pytest.raises(SystemExit) as e:
+        sweep_balls.parse_args(["--coordinator-timeout", value, "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == cli.EXIT_BAD_INPUT and len(err) == 1 and "--coordinator-timeout" in err[0], err
