@@ -347,17 +347,31 @@ def check_inputs(arm, motion, ball, where: str):
 class StationarityCheck(NamedTuple):
     """Autodiff gradient against central finite differences at a returned motion (:func:`check_stationary`).
 
+    Every slope is dE/ds / |E| along a unit direction [1/rad]; the verdict
+    compares differences with error estimates, never with a fixed tolerance at
+    the noise floor, so it does not depend on the CPU's rounding.
+
     value: E there (); rel_grad: ||grad E||_inf / |E| by autodiff [1/rad] ();
-    slope_ad, slope_fd: dE/ds / |E| along each direction by autodiff and by
-    Richardson-extrapolated central differences [1/rad] (n_dir,); fd_error:
-    max |slope_ad - slope_fd| [1/rad] (); one_sided_error: (n_dir, 2, 2) the
-    errors |forward or backward difference - slope_ad| / |E| at steps h and
-    h/10 (axis 1: forward, backward; axis 2: h, h/10), which shrink ~10x for a
-    C1 objective and stay put at a kink; one_sided_converge: () bool, they
-    shrink (:data:`ONE_SIDED_RATIO`, above :data:`ONE_SIDED_FLOOR`); agrees: ()
-    bool, fd_error <= FD_AGREEMENT max(rel_grad, REL_GRAD_TOL) and
-    one_sided_converge. Directions: the first is the unit gradient, the others
-    random unit vectors.
+    slope_ad, slope_fd: the slopes by autodiff and by Richardson-extrapolated
+    central differences (n_dir,) [1/rad], the first direction the unit gradient,
+    the others random; fd_error: max |slope_ad - slope_fd| [1/rad] ();
+    fd_error_estimate: (n_dir,) [1/rad] the finite difference's own error
+    estimate (truncation |D(h/2) - D(h)| / 3 plus rounding 2 noise / h);
+    noise: () the rounding noise of E / |E|, measured from fourth differences
+    of E at :data:`NOISE_STEP` spacing (floored at machine epsilon);
+    below_tolerance: (n_dir,) bool, both slopes within ``REL_GRAD_TOL``;
+    one_sided_error: (n_dir, 2, 2) |forward or backward difference - slope_ad|
+    / |E| at steps h and h/10 (axis 1: forward, backward; axis 2: h, h/10),
+    which shrink ~10x for a C1 objective and stay put at a kink;
+    one_sided_converge: () bool, they shrink (:data:`ONE_SIDED_RATIO`, above
+    their rounding floor); away_slope_ad, away_slope_fd, away_error_estimate:
+    (n_dir,) [1/rad] the same comparison at a point :data:`AWAY_STEP` rad from
+    the motion, where the slopes stand far above the noise; gradient_ok: ()
+    bool, there they agree within :data:`AGREE_SIGMAS` estimates and the
+    estimates are below :data:`CONCLUSIVE` of the largest slope (so a wrong
+    gradient cannot hide in the noise); agrees: () bool, at the motion every
+    direction agrees within :data:`AGREE_SIGMAS` estimates or has both slopes
+    below the tolerance, the one-sided differences converge, and gradient_ok.
     """
 
     value: jax.Array
@@ -365,32 +379,138 @@ class StationarityCheck(NamedTuple):
     slope_ad: jax.Array
     slope_fd: jax.Array
     fd_error: jax.Array
+    fd_error_estimate: jax.Array
+    noise: jax.Array
+    below_tolerance: jax.Array
     one_sided_error: jax.Array
     one_sided_converge: jax.Array
+    away_slope_ad: jax.Array
+    away_slope_fd: jax.Array
+    away_error_estimate: jax.Array
+    gradient_ok: jax.Array
     agrees: jax.Array
 
 
-#: Step of the central differences in check_stationary [rad along a unit direction].
+#: Central-difference step of :func:`check_stationary` [rad] (and h/2 for the extrapolation).
 FD_STEP = 1e-4
-#: Autodiff and finite-difference slopes (relative to |E|, along unit directions)
-#: must agree to this fraction of the relative gradient (or of its tolerance).
-FD_AGREEMENT = 0.1
+#: Autodiff and finite differences agree when they differ by at most this many error estimates
+#: (the estimate bounds the truncation and is about one standard deviation of the rounding).
+AGREE_SIGMAS = 4.0
 #: One-sided differences at h/10 must be this much closer to the autodiff slope than at h
-#: (0.1 for a smooth function; a kink leaves them where they are) ...
+#: (0.1 for a smooth function; a kink leaves them where they are), above their rounding floor.
 ONE_SIDED_RATIO = 0.3
-#: ... up to the rounding of E / |E| over h/10 = 1e-5 rad (1e-13 / 1e-5) [1/rad].
-ONE_SIDED_FLOOR = 1e-7
+#: Spacing of the samples of E whose fourth differences measure its rounding noise [rad]: small
+#: enough that what a fourth difference leaves of a smooth E, E''''(4 s)^4, is far below eps |E|.
+NOISE_STEP = 1e-8
+#: Distance from the motion of the point where the gradient's correctness is checked [rad]
+#: (along a random unit direction), where the slopes stand far above the rounding noise.
+AWAY_STEP = 0.05
+#: There the finite difference must be conclusive: its error estimate below this fraction of the largest slope.
+CONCLUSIVE = 1e-3
+
+
+#: Offsets of the central differences, in units of the step h: +-h, +-h/2, +-h/10.
+_FD_OFFSETS = (1.0, 0.5, 0.1)
+#: Offsets of the noise samples, in units of :data:`NOISE_STEP`.
+_NOISE_OFFSETS = tuple(range(-4, 5))
+
+
+def _judge(value, grad, dirs, fd_values, noise_values, step, tol):
+    """The comparison at one point from the evaluations :func:`verify_gradient` made there.
+
+    Args: value: e(y) (); grad: (n,); dirs: (n_dir, n) unit directions; fd_values: (n_dir, 2, 3)
+    e at y + s h_j d (s = +1, -1; h_j = h, h/2, h/10); noise_values: (n_noise, 9) e along the noise
+    directions at :data:`NOISE_STEP` spacing; step: h [rad]; tol [1/rad].
+    Returns (slope_ad, slope_fd, estimate, noise, one_sided_error, converge, below), slopes per |e|.
+    """
+    scale = jnp.abs(value)
+    hs = step * jnp.asarray(_FD_OFFSETS, value.dtype)
+    plus, minus = fd_values[:, 0], fd_values[:, 1]
+    cd = (plus - minus) / (2 * hs)  # (n_dir, 3): D(h), D(h/2), D(h/10)
+    slope_fd = (4 * cd[:, 1] - cd[:, 0]) / 3 / scale  # Richardson's extrapolation of D(h/2) and D(h)
+    trunc = jnp.abs(cd[:, 1] - cd[:, 0]) / 3 / scale  # the error of D(h/2): bounds the extrapolation's
+    s = noise_values  # a fourth difference removes every cubic: what remains is rounding, variance 70 sigma^2
+    d4 = s[:, :-4] - 4 * s[:, 1:-3] + 6 * s[:, 2:-2] - 4 * s[:, 3:-1] + s[:, 4:]
+    noise = jnp.maximum(jnp.sqrt(jnp.mean(d4 ** 2) / 70.0), jnp.finfo(value.dtype).eps * scale) / scale
+    est = trunc + 2.0 * noise / step  # Richardson's combination amplifies the rounding of E by ~2 / h
+    slope_ad = dirs @ grad / scale
+    one_sided = jnp.stack([(plus - value) / hs, (value - minus) / hs], axis=1)[..., jnp.asarray([0, 2])] / scale
+    one_sided_error = jnp.abs(one_sided - slope_ad[:, None, None])
+    floor = AGREE_SIGMAS * 1.5 * noise / (step / 10)  # the rounding of a one-sided difference at h/10
+    converge = jnp.all(one_sided_error[..., 1] <= ONE_SIDED_RATIO * one_sided_error[..., 0] + floor)
+    below = (jnp.abs(slope_ad) <= tol) & (jnp.abs(slope_fd) <= tol)
+    return slope_ad, slope_fd, est, noise, one_sided_error, converge, below
+
+
+def verify_gradient(e, y0, key, *, n_random: int = 2, step: float = FD_STEP,
+                    tol: float = REL_GRAD_TOL) -> StationarityCheck:
+    """Compare autodiff slopes of a scalar ``e(y)`` with finite differences at ``y0`` and at a point away from it.
+
+    The machine-independent core of :func:`check_stationary`, for any differentiable ``e`` (the
+    tests give it a deliberately wrong gradient). At ``y0`` and at ``y1`` = ``y0`` +
+    :data:`AWAY_STEP` along a random unit vector, along the unit gradient and ``n_random``
+    random unit vectors (``n_random`` >= 1), the autodiff slope is compared with the
+    Richardson-extrapolated central difference (4 D(h/2) - D(h)) / 3 and its error estimate:
+    the truncation |D(h/2) - D(h)| / 3 plus the rounding 2 sigma / h, sigma the noise of e
+    measured there (RMS fourth difference of 9 samples :data:`NOISE_STEP` apart along the random
+    directions, / sqrt(70); at least machine epsilon |e|). e is traced twice, once for its value
+    and once for its gradient: every evaluation point goes through one ``lax.map``.
+
+    Args: e: y (n,) -> scalar; y0: (n,) [rad]; key: a PRNG key; n_random; step: h [rad];
+    tol: the stationarity tolerance of both slopes [1/rad]. Returns a :class:`StationarityCheck`.
+    """
+    if n_random < 1:
+        raise ValueError(f"n_random: expected at least 1 random direction (the noise is measured along them), "
+                         f"got {n_random}")
+    n = y0.shape[0]
+    k_dirs, k_away, k_away_dirs = jax.random.split(key, 3)
+
+    def unit(v):
+        return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
+
+    y1 = y0 + AWAY_STEP * unit(jax.random.normal(k_away, (n,), y0.dtype))
+    values, grads = jax.vmap(jax.value_and_grad(e))(jnp.stack([y0, y1]))  # one trace of the gradient
+    dirs = jnp.stack([unit(jnp.concatenate([unit(g)[None], jax.random.normal(k, (n_random, n), y0.dtype)]))
+                      for g, k in zip(grads, (k_dirs, k_away_dirs))])  # (2 points, n_dir, n)
+    hs = step * jnp.asarray(_FD_OFFSETS, y0.dtype)
+    signs = jnp.asarray([1.0, -1.0], y0.dtype)
+    fd_points = (jnp.stack([y0, y1])[:, None, None, None, :]
+                 + signs[None, None, :, None, None] * hs[None, None, None, :, None] * dirs[:, :, None, None, :])
+    ks = NOISE_STEP * jnp.asarray(_NOISE_OFFSETS, y0.dtype)
+    noise_points = jnp.stack([y0, y1])[:, None, None, :] + ks[None, None, :, None] * dirs[:, 1:, None, :]
+    flat = jnp.concatenate([fd_points.reshape(-1, n), noise_points.reshape(-1, n)])
+    evaluated = jax.lax.map(e, flat)
+    n_fd = fd_points.size // n
+    fd_values = evaluated[:n_fd].reshape(fd_points.shape[:-1])
+    noise_values = evaluated[n_fd:].reshape(noise_points.shape[:-1])
+
+    here = _judge(values[0], grads[0], dirs[0], fd_values[0], noise_values[0], step, tol)
+    away = _judge(values[1], grads[1], dirs[1], fd_values[1], noise_values[1], step, tol)
+    slope_ad, slope_fd, est, noise, one_sided_error, converge, below = here
+    a_ad, a_fd, a_est = away[:3]
+    diff = jnp.abs(slope_ad - slope_fd)
+    gradient_ok = (jnp.all(jnp.abs(a_ad - a_fd) <= AGREE_SIGMAS * a_est)
+                   & jnp.all(a_est <= CONCLUSIVE * jnp.max(jnp.abs(a_ad))))
+    agrees = jnp.all((diff <= AGREE_SIGMAS * est) | below) & converge & gradient_ok
+    return StationarityCheck(value=values[0], rel_grad=jnp.max(jnp.abs(grads[0])) / jnp.abs(values[0]),
+                             slope_ad=slope_ad, slope_fd=slope_fd, fd_error=jnp.max(diff), fd_error_estimate=est,
+                             noise=noise, below_tolerance=below, one_sided_error=one_sided_error,
+                             one_sided_converge=converge, away_slope_ad=a_ad, away_slope_fd=a_fd,
+                             away_error_estimate=a_est, gradient_ok=gradient_ok, agrees=agrees)
 
 
 def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSettings = ObjectiveSettings(),
                      n_random: int = 2, seed: int = 0, step: float = FD_STEP) -> StationarityCheck:
     """Check a returned motion is a stationary point of eq. (4): autodiff and finite differences agree.
 
-    E is evaluated with the given weights around ``motion`` (y = 0); along the
-    unit gradient and ``n_random`` random unit directions, dE/ds by autodiff is
-    compared with (4 D(h/2) - D(h)) / 3, D(h) = (E(h) - E(-h)) / (2 h), h = step.
-    A motion is verified stationary when rel_grad is below the tolerance and
-    ``agrees`` (both relative to |E|).
+    E is evaluated with the given weights around ``motion`` (y = 0) and judged by
+    :func:`verify_gradient`: along the unit gradient and ``n_random`` random unit
+    directions, dE/ds by autodiff against (4 D(h/2) - D(h)) / 3, D(h) = (E(h) -
+    E(-h)) / (2 h), h = step, within the difference's own error estimate
+    (truncation and the measured rounding of E), slopes both below ``REL_GRAD_TOL``
+    counting as stationary; the gradient's correctness is checked at a point away
+    from the optimum, where the slopes dominate the noise. A motion is verified
+    stationary when rel_grad is below the tolerance and ``agrees``.
 
     Args: arm; motion: the returned motion; ball; weights: W0..W4 (5,) of its
     inner loop; settings; n_random; seed; step [rad]. Inputs are checked as by
@@ -398,33 +518,9 @@ def check_stationary(arm, motion: Motion, ball, weights, settings: ObjectiveSett
     """
     arm, motion, ball = check_inputs(arm, motion, ball, "check_stationary")
     args = make_args(arm, motion, ball, settings, weights=weights)
-    n = n_params(args)
-    e = lambda y: objective(y, args)[0]  # noqa: E731
-    y0 = jnp.zeros(n, motion.q.dtype)
-    value, g = jax.value_and_grad(e)(y0)
-    rnd = jax.random.normal(jax.random.PRNGKey(seed), (n_random, n), motion.q.dtype)
-    dirs = jnp.concatenate([g[None] / jnp.maximum(jnp.linalg.norm(g), 1e-300), rnd], axis=0)
-    dirs = dirs / jnp.linalg.norm(dirs, axis=1, keepdims=True)
-    scale = jnp.abs(value)
-
-    def fd(d):
-        hs = jnp.asarray([step, step / 2, step / 10], value.dtype)
-        plus = jax.lax.map(lambda h: e(h * d), hs)
-        minus = jax.lax.map(lambda h: e(-h * d), hs)
-        cd = (plus - minus) / (2 * hs)
-        one_sided = jnp.stack([(plus - value) / hs, (value - minus) / hs])[:, jnp.asarray([0, 2])]
-        return (4 * cd[1] - cd[0]) / 3, one_sided
-
-    slope_fd, one_sided = jax.lax.map(fd, dirs)
-    slope_ad = dirs @ g / scale
-    slope_fd = slope_fd / scale
-    rel_grad = jnp.max(jnp.abs(g)) / scale
-    fd_error = jnp.max(jnp.abs(slope_ad - slope_fd))
-    one_sided_error = jnp.abs(one_sided / scale - slope_ad[:, None, None])
-    converge = jnp.all(one_sided_error[..., 1] <= ONE_SIDED_RATIO * one_sided_error[..., 0] + ONE_SIDED_FLOOR)
-    agrees = (fd_error <= FD_AGREEMENT * jnp.maximum(rel_grad, REL_GRAD_TOL)) & converge
-    return StationarityCheck(value=value, rel_grad=rel_grad, slope_ad=slope_ad, slope_fd=slope_fd, fd_error=fd_error,
-                             one_sided_error=one_sided_error, one_sided_converge=converge, agrees=agrees)
+    y0 = jnp.zeros(n_params(args), motion.q.dtype)
+    return verify_gradient(lambda y: objective(y, args)[0], y0, jax.random.PRNGKey(seed), n_random=n_random,
+                           step=step)
 
 
 #: :func:`check_stationary` compiled once per (settings, n_random, seed, step) and grid size, for any arm,

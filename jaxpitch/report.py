@@ -128,10 +128,17 @@ def _solver_entry(res, i, chk, config) -> dict:
         "last_change_rad": float(res["change"][i][k - 1]) if k else None, "outer_tolerance_rad": config.outer_tol,
         "fd_check": {"rel_grad_autodiff": float(chk.rel_grad[i]), "slope_autodiff": [float(v) for v in chk.slope_ad[i]],
                      "slope_finite_difference": [float(v) for v in chk.slope_fd[i]],
-                     "max_abs_difference": float(chk.fd_error[i]), "agrees": fd_ok,
+                     "max_abs_difference": float(chk.fd_error[i]),
+                     "error_estimate": [float(v) for v in chk.fd_error_estimate[i]],
+                     "rounding_noise": float(chk.noise[i]),
+                     "below_tolerance": [bool(v) for v in chk.below_tolerance[i]],
                      "one_sided_error_h_and_h_over_10": [[[float(v) for v in side] for side in d]
                                                          for d in chk.one_sided_error[i]],
-                     "one_sided_converge": bool(chk.one_sided_converge[i])},
+                     "one_sided_converge": bool(chk.one_sided_converge[i]),
+                     "away_slope_autodiff": [float(v) for v in chk.away_slope_ad[i]],
+                     "away_slope_finite_difference": [float(v) for v in chk.away_slope_fd[i]],
+                     "away_error_estimate": [float(v) for v in chk.away_error_estimate[i]],
+                     "gradient_ok": bool(chk.gradient_ok[i]), "agrees": fd_ok},
     }
 
 
@@ -526,7 +533,9 @@ def report_markdown(rep: SweepReport, figures) -> str:
               f"Converged means: the last inner BFGS loop ended at a relative gradient ||dE/dy||_inf / |E| below "
               f"{REL_GRAD_TOL:g} per rad and the outer loop's last motion change max |d theta| was below "
               f"{rep.config.outer_tol:g} rad; 'FD' says whether central finite differences of E along the gradient and "
-              "two random directions agree with autodiff there.", "",
+              "two random directions agree with autodiff there, within their own error estimate (truncation and the "
+              "measured rounding of E; both slopes below the tolerance count as stationary), and the gradient is right "
+              "at a point 0.05 rad away, where the slopes dominate the noise.", "",
               "| ball | status | outer | BFGS iterations | rel. gradient [1/rad] | last change [rad] | FD | E | "
               "release speed [m/s] | peak elbow [N m] | peak wrist [N m] |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -10,10 +10,10 @@ from jaxpitch import bfgs, presets
 from jaxpitch.balls import BALLS, stack_balls
 from jaxpitch.model import default_arm
 from jaxpitch.motion import Motion, default_motion
-from jaxpitch.objective import ObjectiveSettings, terms
+from jaxpitch.objective import TERM_NAMES, ObjectiveSettings, make_args, n_params, objective, terms
 from jaxpitch.optimize import (
-    RUNNING, OptimizeConfig, Status, check_stationary_jit, optimize, outer_init, outer_step, outer_terminate, result,
-    state_from_arrays, state_to_arrays, status_name,
+    AGREE_SIGMAS, RUNNING, OptimizeConfig, Status, check_stationary_jit, optimize, outer_init, outer_step,
+    outer_terminate, result, state_from_arrays, state_to_arrays, status_name, verify_gradient,
 )
 
 #: One xdist worker runs this module, so its module-scoped fixtures and compiled programs are built once.
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.xdist_group("optimize")
 SPEED_MIN = 34.5  # [m/s] the release speed ends at or above 34.5 m/s (the 35 m/s penalty is soft)
 NEAR = 1.10  # torques end within 10 % of (or under) their thresholds
 FRESH_RTOL = 1e-9  # E kept by the optimiser vs E recomputed from the motion
-FD_AGREE = 0.1  # finite-difference slopes agree with autodiff to 10 % of the relative gradient
+WRONG_SCALE = 1.1  # a gradient with one term's share scaled by this must fail the check
 VMAP_ATOL = 1e-4  # [rad] one optimum reached vmapped and alone (different rounding, the same tolerances)
 
 #: Small enough for CI, large enough to converge: 6 B-splines per joint.
@@ -55,11 +55,80 @@ def test_converges_to_a_verified_stationary_point(setup, baseball_result):
     # the report's compiled check (jaxpitch.report.analyse: tests/test_sweep.py's library test runs the same program)
     chk = check_stationary_jit(arm, Motion(t=m.t, q=r.q), BALLS["baseball"], r.weights, CONFIG.objective)
     assert float(chk.rel_grad) <= CONFIG.inner.gtol_value * 1.0001
-    assert float(chk.fd_error) <= FD_AGREE * CONFIG.inner.gtol_value
-    assert float(chk.slope_fd[0]) > 0  # along the gradient E rises, by finite differences too
+    # each direction: autodiff within AGREE_SIGMAS of the difference's own error estimate, or both slopes
+    # below the stationarity tolerance (a comparison at the noise floor would depend on the CPU's rounding)
+    diff, est = np.abs(np.asarray(chk.slope_ad) - np.asarray(chk.slope_fd)), np.asarray(chk.fd_error_estimate)
+    assert np.all((diff <= AGREE_SIGMAS * est) | np.asarray(chk.below_tolerance)), (diff, est)
+    # the gradient itself, where the slopes dominate the noise: conclusive and in agreement
+    away_diff = np.abs(np.asarray(chk.away_slope_ad) - np.asarray(chk.away_slope_fd))
+    assert np.all(away_diff <= AGREE_SIGMAS * np.asarray(chk.away_error_estimate)), away_diff
+    assert np.max(np.asarray(chk.away_error_estimate)) <= 1e-3 * np.max(np.abs(np.asarray(chk.away_slope_ad)))
     err = np.asarray(chk.one_sided_error)  # (direction, forward/backward, h/(h/10)): no kink there
-    assert np.all(err[..., 1] <= 0.3 * err[..., 0] + 1e-7), err
-    assert bool(chk.one_sided_converge) and bool(chk.agrees)  # the library's own verdict says the same
+    assert np.all(err[..., 1] <= 0.3 * err[..., 0] + 6 * float(chk.noise) / 1e-5), err
+    assert bool(chk.one_sided_converge) and bool(chk.gradient_ok) and bool(chk.agrees)  # the library's verdict
+
+
+def test_a_wrong_gradient_is_caught(setup, baseball_result):
+    """One term's share of the gradient scaled by WRONG_SCALE (E itself unchanged): the check must say so.
+
+    The optimum's own check is test_converges_to_a_verified_stationary_point; here the torque and the
+    torque-rate terms in turn (the scales are an argument, so one program serves both).
+    """
+    arm, m = setup
+    r = baseball_result
+    args = make_args(arm, Motion(t=m.t, q=r.q), BALLS["baseball"], CONFIG.objective, weights=r.weights)
+
+    @jax.jit
+    def check(scales):
+        def wrong(y):  # the same value; the gradient of each W_k J_k scaled by scales[k]
+            e, aux = objective(y, args)
+            return e + jnp.sum((scales - 1.0) * (aux.weighted - jax.lax.stop_gradient(aux.weighted)))
+
+        return verify_gradient(wrong, jnp.zeros(n_params(args)), jax.random.PRNGKey(0))
+
+    for term in ("torque", "torque_rate"):
+        scales = jnp.ones(len(TERM_NAMES)).at[TERM_NAMES.index(term)].set(WRONG_SCALE)
+        bad = check(scales)
+        assert not bool(bad.gradient_ok) and not bool(bad.agrees), term
+    assert bool(check(jnp.ones(len(TERM_NAMES))).agrees)  # unscaled, the same construction passes
+
+
+#: Verdicts of the check at the baseball optimum, computed in a process whose XLA is capped at an ISA.
+_ISA_SCRIPT = """
+import sys, json, numpy as np, jax
+jax.config.update("jax_enable_x64", True)
+from jaxpitch import bfgs
+from jaxpitch.balls import BALLS
+from jaxpitch.model import default_arm
+from jaxpitch.motion import Motion, default_motion
+from jaxpitch.objective import ObjectiveSettings
+from jaxpitch.optimize import check_stationary_jit
+d = np.load(sys.argv[1])
+m = default_motion()
+c = check_stationary_jit(default_arm(), Motion(t=m.t, q=d["q"]), BALLS["baseball"], d["weights"],
+                         ObjectiveSettings(n_basis=6))
+print(json.dumps({k: bool(getattr(c, k)) for k in ("agrees", "gradient_ok", "one_sided_converge")}))
+"""
+
+
+@pytest.mark.parametrize("isa", ["SSE4_2", "AVX2"])
+def test_the_verdict_does_not_depend_on_the_cpu(setup, baseball_result, tmp_path, isa):
+    """The same point checked under XLA's ISA capped (other rounding): the same verdicts as in this process."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    arm, m = setup
+    r = baseball_result
+    np.savez(tmp_path / "opt.npz", q=np.asarray(r.q), weights=np.asarray(r.weights))
+    here = check_stationary_jit(arm, Motion(t=m.t, q=r.q), BALLS["baseball"], r.weights, CONFIG.objective)
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_max_isa={isa}".strip()}
+    p = subprocess.run([sys.executable, "-c", _ISA_SCRIPT, str(tmp_path / "opt.npz")], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    there = json.loads(p.stdout.strip().splitlines()[-1])
+    assert there == {k: bool(getattr(here, k)) for k in there} == {k: True for k in there}
 
 
 def test_objective_falls_and_constraints_are_met(baseball_result):

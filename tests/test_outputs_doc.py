@@ -61,9 +61,12 @@ def written(tmp_path_factory):
 
     def check_stand_in(arm, motion, ball, weights, settings):
         z, n_dir = jnp.zeros((), motion.q.dtype), 3  # the gradient and 2 random directions
-        return StationarityCheck(value=z, rel_grad=z, slope_ad=jnp.zeros(n_dir), slope_fd=jnp.zeros(n_dir), fd_error=z,
-                                 one_sided_error=jnp.zeros((n_dir, 2, 2)), one_sided_converge=jnp.array(True),
-                                 agrees=jnp.array(True))
+        per_dir, yes = jnp.zeros(n_dir), jnp.array(True)
+        return StationarityCheck(value=z, rel_grad=z, slope_ad=per_dir, slope_fd=per_dir, fd_error=z,
+                                 fd_error_estimate=per_dir, noise=z, below_tolerance=jnp.ones(n_dir, bool),
+                                 one_sided_error=jnp.zeros((n_dir, 2, 2)), one_sided_converge=yes,
+                                 away_slope_ad=per_dir, away_slope_fd=per_dir, away_error_estimate=per_dir,
+                                 gradient_ok=yes, agrees=yes)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(report, "check_stationary_jit", check_stand_in)
