@@ -102,14 +102,28 @@ _PAD_STATUS = int(Status.MAX_ITERATIONS)
 logger = logging.getLogger(__name__)
 
 
-def fingerprint(names, motion: Motion, config: OptimizeConfig, balls) -> str:
-    """A hash of everything a checkpoint depends on (balls, motion, settings; not ``progress_every``)."""
+#: The checkpoint's layout (its fields and their meaning); part of the fingerprint, so a checkpoint
+#: written by code of another layout is set aside, never resumed.
+CHECKPOINT_FORMAT = 2
+
+
+def fingerprint(arm, names, motion: Motion, config: OptimizeConfig, balls) -> str:
+    """A hash of everything a checkpoint's result depends on; not ``progress_every``, which changes no result.
+
+    The arm (every segment and joint constant), the ball names and their pytrees, the initial
+    motion (times and coordinates), the settings and :data:`CHECKPOINT_FORMAT`.
+    """
     h = hashlib.sha256()
-    h.update(repr((tuple(names), dataclasses.replace(config, progress_every=0))).encode())
+    h.update(repr((CHECKPOINT_FORMAT, tuple(names), dataclasses.replace(config, progress_every=0))).encode())
     h.update(np.asarray(motion.t).tobytes())
     h.update(np.asarray(motion.q).tobytes())
-    for leaf in jax.tree.leaves(balls):
-        h.update(np.asarray(leaf).tobytes())
+    for tree in (arm, balls):
+        leaves, treedef = jax.tree.flatten(tree)
+        h.update(repr(treedef).encode())
+        for leaf in leaves:
+            a = np.asarray(leaf)
+            h.update(repr((a.shape, a.dtype.str)).encode())
+            h.update(a.tobytes())
     return h.hexdigest()[:16]
 
 
@@ -658,7 +672,7 @@ def run_sweep(arm, motion: Motion, balls: dict, config: OptimizeConfig = Optimiz
         progress = None
     names = list(balls)
     stacked = stack_balls([balls[n] for n in names])
-    key = fingerprint(names, motion, config, stacked)
+    key = fingerprint(arm, names, motion, config, stacked)
     path = None if out_dir is None else os.path.join(os.fspath(out_dir), CHECKPOINT)
     state = _initial_states(arm, motion, stacked, config=config)
     if main and path is not None and os.path.exists(path):

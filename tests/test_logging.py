@@ -103,10 +103,36 @@ def test_the_fingerprint_ignores_progress_every():
     from jaxpitch.optimize import OptimizeConfig
     from jaxpitch.sweep import fingerprint
 
-    m, cfg = default_motion(), OptimizeConfig()
-    key = fingerprint(["golf"], m, cfg, BALLS["golf"])
-    assert fingerprint(["golf"], m, dataclasses.replace(cfg, progress_every=5), BALLS["golf"]) == key
-    assert fingerprint(["golf"], m, dataclasses.replace(cfg, max_outer=3), BALLS["golf"]) != key
+    from jaxpitch.model import default_arm
+
+    arm, m, cfg = default_arm(), default_motion(), OptimizeConfig()
+    key = fingerprint(arm, ["golf"], m, cfg, BALLS["golf"])
+    assert fingerprint(arm, ["golf"], m, dataclasses.replace(cfg, progress_every=5), BALLS["golf"]) == key
+    assert fingerprint(arm, ["golf"], m, dataclasses.replace(cfg, max_outer=3), BALLS["golf"]) != key
+
+
+def test_the_fingerprint_covers_every_input():
+    """The arm, each ball's fields, the motion, the names and the settings each change it (a resume is refused)."""
+    import dataclasses
+
+    from jaxpitch.balls import BALLS
+    from jaxpitch.model import default_arm
+    from jaxpitch.motion import Motion, default_motion
+    from jaxpitch.optimize import OptimizeConfig
+    from jaxpitch.sweep import fingerprint
+
+    arm, m, cfg, ball = default_arm(), default_motion(), OptimizeConfig(), BALLS["golf"]
+    key = fingerprint(arm, ["golf"], m, cfg, ball)
+    assert fingerprint(default_arm(), ["golf"], default_motion(), OptimizeConfig(), BALLS["golf"]) == key
+    changed = {
+        "stature": fingerprint(default_arm(stature=1.60), ["golf"], m, cfg, ball),
+        "ball mass": fingerprint(arm, ["golf"], m, cfg, dataclasses.replace(ball, mass=0.05)),
+        "ball": fingerprint(arm, ["golf"], m, cfg, BALLS["baseball"]),
+        "name": fingerprint(arm, ["golf2"], m, cfg, ball),
+        "motion": fingerprint(arm, ["golf"], Motion(t=m.t, q=m.q.at[10, 6].add(1e-9)), cfg, ball),
+        "settings": fingerprint(arm, ["golf"], m, dataclasses.replace(cfg, outer_tol=2e-3), ball),
+    }
+    assert all(v != key for v in changed.values()), [k for k, v in changed.items() if v == key]
 
 
 # ------------------------------------------------------------------------------ run_sweep through logging

@@ -206,6 +206,15 @@ def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path, small_
     kept = [f for f in os.listdir(tmp_path) if f.startswith("checkpoint.") and f not in
             ("checkpoint.npz", "checkpoint.corrupt.npz")]
     assert len(kept) == 1 and (tmp_path / kept[0]).read_bytes() == before
+    # another arm is other inputs too: the first arm's optimum is never returned for it
+    from jaxpitch.model import default_arm
+
+    with pytest.raises(_Killed):
+        run_sweep(arm, m, balls, cfg, out_dir=tmp_path, progress=kill_after_first)
+    lines = []
+    with pytest.raises(_Killed):
+        run_sweep(default_arm(stature=1.60), m, balls, cfg, out_dir=tmp_path, resume=True, progress=stop_at_once)
+    assert "is for other inputs" in lines[0]
 
 
 def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
