@@ -34,6 +34,8 @@ def _kind_of(path: pathlib.Path) -> str:
     if path.suffix.lower() == ".c3d":
         return "c3d"
     if path.suffix.lower() in (".csv", ".txt"):
+        if path.stat().st_size == 0:
+            raise CaptureError(f"{path}: empty file (0 bytes)")
         try:
             with open(path, newline="", encoding="utf-8-sig") as f:
                 header = [h.strip() for h in next(csv.reader(f), [])]
@@ -114,7 +116,7 @@ def rule_release(arm: ArmModel, motion: Motion) -> tuple[int, float, float]:
 
 def load_motion(path, *, pitch=None, arm: ArmModel | None = None, kind: str | None = None,
                 handedness: str | None = None, filter_hz: Any = "auto", window: Any = "auto",
-                pronation: float = DEFAULT_PRONATION, weights: dict | None = None, return_fit: bool = False,
+                pronation: float | None = None, weights: dict | None = None, return_fit: bool = False,
                 stature: float | None = None):
     """Import a captured pitch as a :class:`Motion` on the paper's time step.
 
@@ -132,12 +134,15 @@ def load_motion(path, *, pitch=None, arm: ArmModel | None = None, kind: str | No
         "auto": 20 Hz for joint centres and markers, none for a q CSV.
       window: (before, after) release [s]; "auto": the paper's (0.6536, 0.206461)
         for captures; for a q CSV "auto" keeps the whole file (t shifted to 0).
-      pronation: forearm pronation held by the prior [rad] (unobservable).
+      pronation: forearm pronation held by the prior [rad] (unobservable);
+        None: ``DEFAULT_PRONATION`` (OBP median at foot contact). Fitting only:
+        refused for a q CSV, which is not fitted.
       weights: joint centre -> weight in the fit; None: ``DEFAULT_WEIGHTS``
-        (hip 0.1, the others 1).
+        (hip 0.1, the others 1). Refused for a q CSV.
       return_fit: also return a :class:`FitReport`.
       stature: body height [m] of the subject; None: the sidecar / file name,
-        else estimated from the arm lengths (the report says which).
+        else estimated from the arm lengths (the report says which). Refused
+        for a q CSV (its arm is ``arm`` or the default one, not scaled).
     Returns:
       the Motion (t from 0, step ``presets.TIME_STEP``; 301 samples for the
       paper's window), or (Motion, FitReport).
@@ -240,6 +245,8 @@ def _finite_option(path, name, value, cli):
 
 def _load_motion(path, *, pitch, arm, kind, handedness, filter_hz, window, pronation, weights, return_fit, stature):
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise CaptureError(f"{path}: is a folder; expected a capture file (joint-centre CSV, C3D or q CSV)")
     if not path.is_file():
         raise CaptureError(f"{path}: no such file")
     if handedness not in (None, "right", "left"):
@@ -251,11 +258,20 @@ def _load_motion(path, *, pitch, arm, kind, handedness, filter_hz, window, prona
         raise CaptureError(f"{path}: kind: expected 'landmarks', 'c3d' or 'q', got {kind!r}")
     if pitch is not None and kind != "landmarks":
         raise CaptureError(f"{path}: pitch={pitch!r} only selects a pitch in a joint-centre CSV, not in a {kind} file")
+    if kind == "q":  # a q CSV is used as it is: the options of the fit would be ignored
+        fit_only = [(name, cli) for name, value, cli in (("pronation", pronation, "--pronation"),
+                                                          ("stature", stature, "--stature"),
+                                                          ("weights", weights, None)) if value is not None]
+        if fit_only:
+            names = ", ".join(f"{n}=" + (f" (CLI: {c})" if c else "") for n, c in fit_only)
+            raise CaptureError(f"{path}: {names}: only applies to a fitted capture (joint-centre CSV or C3D), "
+                               "not to a q CSV, which holds the coordinates themselves")
     if filter_hz not in ("auto", None) and not (isinstance(filter_hz, (int, float)) and math.isfinite(filter_hz)
                                                  and filter_hz > 0):
         raise CaptureError(f"{path}: filter_hz: expected a positive cut-off in Hz, None or 'auto', got {filter_hz!r} "
                            "(CLI: --filter-hz HZ or --no-filter)")
-    pronation = _finite_option(path, "pronation", pronation, "--pronation DEG")
+    pronation = DEFAULT_PRONATION if pronation is None else _finite_option(path, "pronation", pronation,
+                                                                              "--pronation DEG")
     if window != "auto":
         try:
             w = tuple(float(x) for x in window)

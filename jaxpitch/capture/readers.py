@@ -46,11 +46,21 @@ def _read_csv(path):
             try:
                 header = [h.strip() for h in next(reader)]
             except StopIteration:
-                raise CaptureError(f"{path}: empty file") from None
+                raise CaptureError(f"{path}: empty file (no header row)") from None
             rows = [r for r in reader if r and any(c.strip() for c in r)]
     except (UnicodeDecodeError, csv.Error) as e:
         raise CaptureError(f"{path}: not a readable text CSV ({e})") from None
+    for k, r in enumerate(rows):  # values past the header have no column: the row is shifted or merged
+        if len(r) > len(header) and any(c.strip() for c in r[len(header):]):
+            raise CaptureError(f"{path}: data row {k} (0-based) has {len(r)} values, the header {len(header)} "
+                               "columns: a misplaced or extra separator")
     return header, rows
+
+
+def _require_rows(path, rows, what):
+    """Raise when a CSV holds its header only: ``what`` says what one row should be."""
+    if not rows:
+        raise CaptureError(f"{path}: header only, no data rows (expected {what})")
 
 
 def _column(path, header, rows, name, where=""):
@@ -125,10 +135,15 @@ def _read_landmarks(path: pathlib.Path, pitch, handedness):
                            "joint centres; import the joint-centre file (OBP full_sig/landmarks.csv) instead")
     if missing:
         raise CaptureError(f"{path}: missing columns {', '.join(missing)}")
+    _require_rows(path, rows, "one row per frame")
     where = ""
     if "session_pitch" in header:
         ip = header.index("session_pitch")
-        ids = list(dict.fromkeys(r[ip].strip() for r in rows))
+        cells = [r[ip].strip() if ip < len(r) else "" for r in rows]
+        if "" in cells:
+            raise CaptureError(f"{path}: empty session_pitch at data row {cells.index('')} (0-based); every row "
+                               "names its pitch")
+        ids = list(dict.fromkeys(cells))
         if pitch is None:
             if len(ids) > 1:
                 raise CaptureError(f"{path}: holds {len(ids)} pitches ({', '.join(ids)}); choose one with pitch= (CLI: --pitch ID)")
@@ -136,7 +151,7 @@ def _read_landmarks(path: pathlib.Path, pitch, handedness):
         elif str(pitch) not in ids:
             raise CaptureError(f"{path}: unknown pitch {pitch!r}; available: {', '.join(ids)}")
         pitch = None if pitch is None else str(pitch)
-        rows = [r for r in rows if r[ip].strip() == pitch]
+        rows = [r for r, c in zip(rows, cells) if c == pitch]
         where = f" (pitch {pitch})"
     elif pitch is not None:
         raise CaptureError(f"{path}: no session_pitch column, so no pitch {pitch!r} to select (the file holds one pitch)")
@@ -292,15 +307,55 @@ def _c3d_declared_frames(path: pathlib.Path):
     return last - first + 1
 
 
+def _check_c3d_size(path: pathlib.Path):
+    """Raise when a C3D file ends before its data section starts (a truncated copy).
+
+    ezc3d's messages for such files ("Could not read the processor type", "The format is not
+    standard ...") name neither the cause nor the place. From the bytes (C3D.org, "The C3D File
+    Format User Guide", header section): the 512-byte header, the parameter section from block
+    ``byte 0`` on (its byte 3: the processor type, 86 = MIPS, big-endian), the data section from
+    block ``word 9`` on. A file cut inside its data is read by ezc3d and named by the frame count
+    check after it (:func:`_c3d_declared_frames`).
+    """
+    size = path.stat().st_size
+    if size == 0:
+        raise CaptureError(f"{path}: empty file (0 bytes)")
+    if size < 512:
+        raise CaptureError(f"{path}: truncated C3D file: {size} bytes, shorter than the 512-byte C3D header")
+    with open(path, "rb") as f:
+        head = f.read(512)
+        param = (max(head[0], 1) - 1) * 512
+        f.seek(param + 3)
+        proc = f.read(1)
+    if head[1] != 0x50:
+        raise CaptureError(f"{path}: not a C3D file (byte 2 is {head[1]:#04x}, a C3D header has 0x50)")
+    if size < param + 512 or not proc:
+        raise CaptureError(f"{path}: truncated C3D file: {size} bytes, ending inside its parameter section "
+                           f"(from byte {param})")
+    data = (max(int.from_bytes(head[16:18], "big" if proc[0] == 86 else "little"), 1) - 1) * 512
+    if size < data:
+        raise CaptureError(f"{path}: truncated C3D file: {size} bytes, ending before its data section "
+                           f"(from byte {data}, by its header)")
+
+
 def _read_c3d(path: pathlib.Path, handedness):
     ezc3d = _import_ezc3d()
+    _check_c3d_size(path)
     try:
         c = ezc3d.c3d(str(path))
     except Exception as e:  # ezc3d raises RuntimeError / IOError on bad files
         raise CaptureError(f"{path}: not a readable C3D file ({e})") from None
-    par = c["parameters"]["POINT"]
-    labels = [lab.split(":")[-1].strip() for lab in par["LABELS"]["value"]]
-    fs = float(np.asarray(par["RATE"]["value"]).ravel()[0])
+    try:
+        par = c["parameters"]["POINT"]
+        labels = [lab.split(":")[-1].strip() for lab in par["LABELS"]["value"]]
+        fs = float(np.asarray(par["RATE"]["value"]).ravel()[0])
+    except (KeyError, IndexError, TypeError, ValueError) as e:
+        raise CaptureError(f"{path}: no usable POINT parameters ({type(e).__name__} {e}); a C3D marker file "
+                           "holds POINT:LABELS and POINT:RATE") from None
+    if not (math.isfinite(fs) and fs > 0):
+        raise CaptureError(f"{path}: POINT:RATE {fs!r}: expected a positive frame rate in Hz")
+    if not labels:
+        raise CaptureError(f"{path}: no markers (POINT:LABELS is empty); expected the Plug-in-Gait upper-body markers")
     units = (par.get("UNITS", {}).get("value") or ["m"])[0].strip().lower()
     scale = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}.get(units)
     if scale is None:
@@ -349,6 +404,7 @@ def _read_q(path: pathlib.Path):
     if missing:
         raise CaptureError(f"{path}: missing columns {', '.join(missing)} "
                            "(a q CSV has time [s], theta0-2 [m], theta3-11 [rad])")
+    _require_rows(path, rows, "one row per sample: time, theta0..theta11")
     cols = {c: _column(path, header, rows, c) for c in required}
     _check_finite(path, cols)
     if len(rows) < 5:
