@@ -75,14 +75,33 @@ def parse_args(argv=None):
     p.add_argument("--runs", metavar="NAMES", help=f"comma-separated subset of the grid (default all: {','.join(GRID)})")
     p.add_argument("--balls", metavar="NAMES",
                    help=f"comma-separated subset of the Table 2 balls (default all: {','.join(presets.BALL_ORDER)})")
-    p.add_argument("--capture", metavar="FILE", default=os.path.normpath(CAPTURE_FILE),
-                   help="OBP joint-centre CSV of the captured runs (default ../shared/data/obp/landmarks_1031.csv)")
+    p.add_argument("--capture", metavar="FILE", default=None,
+                   help="OBP joint-centre CSV of the captured runs (default ../shared/data/obp/landmarks_1031.csv; "
+                        "when that default is absent its runs are skipped with a warning; a FILE given must exist "
+                        "and applies only to runs that start from a capture)")
     p.add_argument("--max-iter", type=int, metavar="N", help="override every optimised run's BFGS iterations per inner loop")
     p.add_argument("--max-outer", type=int, metavar="N", help="override every optimised run's outer iterations")
     p.add_argument("--n-basis", type=int, metavar="K", help="override every optimised run's B-splines per joint")
     add_logging_options(p, progress_every=True)
     add_parallel_options(p)
     return p.parse_args(argv)
+
+
+def check_out_folder(path, option: str = "--out") -> None:
+    """Raise ValueError naming ``option`` when ``path`` cannot be (or become) a writable folder.
+
+    Checked before any work, so a file in the way or a read-only place fails in one line at once
+    instead of after the computation. Used by the jobs that write a folder (and, for a file's
+    folder, by ``reconstruct``).
+    """
+    here = os.path.abspath(path)
+    while not os.path.exists(here) and os.path.dirname(here) != here:
+        here = os.path.dirname(here)
+    if not os.path.isdir(here):
+        where = "" if here == os.path.abspath(path) else f"{here} "
+        raise ValueError(f"{option} {path}: {where}is a file, not a folder")
+    if not os.access(here, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: {here} is not writable")
 
 
 def _names(text, known, what):
@@ -105,11 +124,14 @@ def _initial(source, capture, cache):
             arm = default_arm()
             cache[source] = (arm, default_motion(arm), "jaxpitch default fastball")
         else:
-            from jaxpitch.capture import load_motion
+            from jaxpitch.capture import CaptureError, load_motion
 
             if not os.path.isfile(capture):
-                raise FileNotFoundError(f"--capture: file not found: {capture}")
-            motion, fit = load_motion(capture, pitch=source, return_fit=True)
+                raise FileNotFoundError(f"--capture {capture}: file not found")
+            try:
+                motion, fit = load_motion(capture, pitch=source, return_fit=True)
+            except CaptureError as e:  # the message names the file; say which option and pitch read it
+                raise CaptureError(f"--capture (OBP pitch {source}): {e}") from None
             cache[source] = (fit.arm, motion, f"OBP pitch {source}")
     return cache[source]
 
@@ -131,6 +153,41 @@ def _labels(arm, t, qs, names, balls):
     return out
 
 
+def _capture_of(args, runs):
+    """(capture file, skipped run -> reason) for the selected runs; ValueError for options that do not apply.
+
+    A --capture given must exist and be used by a run; the default capture, when absent, skips
+    its runs (the shared data may not be there). Refuses the optimiser's options when no run is
+    optimised, and a selection left with nothing to run.
+    """
+    optimised = [r for r in runs if GRID[r][1] is not None]
+    if not optimised:
+        given = [f"--{k.replace('_', '-')}" for k in ("max_iter", "max_outer", "n_basis", "progress_every")
+                 if getattr(args, k, None) is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)}: only applies to optimised runs; --runs {','.join(runs)} "
+                             "evaluates the initial motions without optimisation")
+    captured = [r for r in runs if GRID[r][0] != "default"]
+    if args.capture is not None:
+        if not captured:
+            raise ValueError(f"--capture: only applies to the runs that start from a capture "
+                             f"({', '.join(r for r in GRID if GRID[r][0] != 'default')}); --runs {','.join(runs)} "
+                             "uses the default motion only")
+        if not os.path.isfile(args.capture):
+            what = "is a folder, not a file" if os.path.isdir(args.capture) else "file not found"
+            raise FileNotFoundError(f"--capture {args.capture}: {what} (needed by the runs "
+                                    f"{', '.join(captured)})")
+        return args.capture, {}
+    capture = os.path.normpath(CAPTURE_FILE)
+    if not captured or os.path.isfile(capture):
+        return capture, {}
+    skipped = {r: f"capture file not found: {capture}" for r in captured}
+    if len(skipped) == len(runs):
+        raise FileNotFoundError(f"nothing to run: --runs {','.join(runs)} all start from the default capture "
+                                f"{capture}, which is not there; give --capture FILE or other --runs")
+    return capture, skipped
+
+
 def main(argv=None) -> int:
     return run_guarded("robustness", _run, parse_args(argv), indent=INDENT)
 
@@ -148,6 +205,11 @@ def _run(args) -> int:
         v = getattr(args, k)
         if v is not None and v < 1:
             raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
+    capture, skipped = _capture_of(args, runs)
+    check_out_folder(args.out)
+    cache = {}
+    for source in dict.fromkeys(GRID[r][0] for r in runs if r not in skipped):
+        _initial(source, capture, cache)  # every capture read and fitted before the first optimisation
     balls = {n: BALLS[n] for n in names}
     out = os.path.abspath(args.out)
     from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
@@ -155,14 +217,13 @@ def _run(args) -> int:
     os.makedirs(out, exist_ok=True)
     log.info(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
     t0 = time.perf_counter()
-    cache, results, skipped = {}, {}, {}
+    results = {}
     for k, run in enumerate(runs, 1):
         source, settings = GRID[run]
-        if source != "default" and not os.path.isfile(args.capture):
-            skipped[run] = f"capture file not found: {args.capture}"
-            log.info(f"  [{k}/{len(runs)}] {run}: skipped ({skipped[run]})")
+        if run in skipped:
+            log.warning(f"[{k}/{len(runs)}] {run}: skipped, {skipped[run]}")
             continue
-        arm, motion, desc = _initial(source, args.capture, cache)
+        arm, motion, desc = _initial(source, capture, cache)
         if settings is None:
             qs = np.broadcast_to(np.asarray(motion.q), (len(names),) + motion.q.shape)
             status = ["not optimised"] * len(names)
