@@ -63,8 +63,10 @@ def _table(path, numeric, labels) -> dict:
     """
     from jaxpitch.capture import CaptureError
     from jaxpitch.capture.filters import _check_finite
-    from jaxpitch.capture.readers import _column, _read_csv
+    from jaxpitch.capture.readers import _column, _read_csv, _require_rows
 
+    if os.path.isdir(path):
+        raise CaptureError(f"{path}: is a folder; expected a CSV file")
     if not os.path.isfile(path):
         raise CaptureError(f"{path}: file not found")
     header, rows = _read_csv(path)
@@ -72,8 +74,7 @@ def _table(path, numeric, labels) -> dict:
     if missing:
         raise CaptureError(f"{path}: missing column(s) {', '.join(missing)} "
                            f"(expected {', '.join((*labels, *numeric))})")
-    if not rows:
-        raise CaptureError(f"{path}: no data rows")
+    _require_rows(path, rows, f"rows of {', '.join((*labels, *numeric))}")
     cols = {c: _column(path, header, rows, c) for c in numeric}
     _check_finite(path, cols)
     for c in labels:
@@ -92,18 +93,56 @@ def read_control(path) -> dict:
     cams = {}
     for cam in dict.fromkeys(c["camera"].tolist()):  # in the file's order
         sel = c["camera"] == cam
+        if cam == "":
+            raise CaptureError(f"{path}: data row {int(np.flatnonzero(sel)[0])} (0-based): empty camera name")
         if sel.sum() < MIN_CALIBRATION_POINTS:
             raise CaptureError(f"{path}: camera {cam!r} has {sel.sum()} control points, the DLT needs at least "
                                f"{MIN_CALIBRATION_POINTS} (non-coplanar)")
+        _check_spread(path, cam, world[sel], image[sel])
         cams[cam] = (world[sel], image[sel])
     if len(cams) < 2:
         raise CaptureError(f"{path}: {len(cams)} camera(s) calibrated; reconstruction needs at least 2")
     return cams
 
 
+#: Control points whose spread across their thinnest direction is below this share of the widest
+#: count as coplanar (or collinear, or one point): the DLT's 11 parameters are then not determined.
+FLAT_RTOL = 1e-6
+
+
+def _check_spread(path, cam, world, image) -> None:
+    """Raise when one camera's control points are repeated, collinear or coplanar (named by file and camera).
+
+    Checked on the points themselves, before the calibration is compiled: the singular values of
+    the centred world points give their spread along three directions, and the DLT needs all three
+    and at least :data:`~jaxpitch.dlt.MIN_CALIBRATION_POINTS` distinct points. Their images must
+    span the image plane: points spanning space never project onto one line or one point.
+    """
+    from jaxpitch.capture import CaptureError
+    from jaxpitch.dlt import MIN_CALIBRATION_POINTS
+
+    distinct = np.unique(world, axis=0).shape[0]
+    if distinct < MIN_CALIBRATION_POINTS:
+        raise CaptureError(f"{path}: camera {cam!r} has {world.shape[0]} control points but only {distinct} distinct "
+                           f"ones; the DLT needs at least {MIN_CALIBRATION_POINTS} distinct, non-coplanar points")
+    s = np.linalg.svd(world - world.mean(axis=0), compute_uv=False)
+    flat = s <= FLAT_RTOL * s[0]
+    if flat.any():
+        shape = "collinear" if flat[1] else "coplanar"
+        raise CaptureError(f"{path}: camera {cam!r}: its {world.shape[0]} control points are {shape} (spread "
+                           f"{', '.join(f'{v:.3g}' for v in s)} m along their principal axes); the DLT needs points "
+                           "spanning all three dimensions (e.g. a calibration frame, not a wall or a floor)")
+    s = np.linalg.svd(image - image.mean(axis=0), compute_uv=False)
+    if s[1] <= FLAT_RTOL * s[0]:
+        raise CaptureError(f"{path}: camera {cam!r}: the image points (u, v) of its {world.shape[0]} control points "
+                           f"lie {'at one point' if s[0] == 0 else 'on one line'}; points spanning space cannot, so "
+                           "the u, v columns are wrong (copied or swapped)")
+
+
 def read_points(path, cameras) -> tuple:
     """(times [s] (T,), image points (V, T * 5, 2) with NaN where unseen, mask (V, T * 5)) from a digitised CSV."""
     from jaxpitch.capture import JOINT_CENTRES, CaptureError
+    from jaxpitch.capture.filters import _uniform_rate
 
     c = _table(path, ("time", "u", "v"), ("camera", "point"))
     cams, n_p = list(cameras), len(JOINT_CENTRES)
@@ -116,6 +155,7 @@ def read_points(path, cameras) -> tuple:
     t, frame = np.unique(c["time"], return_inverse=True)
     if t.size < 2:
         raise CaptureError(f"{path}: expected at least 2 distinct times, got {t.size}")
+    _uniform_rate(t, str(path))  # the landmarks CSV written from it must be importable
     view = np.asarray([cams.index(v) for v in c["camera"]])
     sample = frame * n_p + np.asarray([JOINT_CENTRES.index(p) for p in c["point"]])
     flat = view * (t.size * n_p) + sample
@@ -136,22 +176,44 @@ def read_points(path, cameras) -> tuple:
     return t, uv, mask
 
 
+def _check_out(args) -> None:
+    """Refuse an --out that is a folder, sits in an unwritable place, or would overwrite an input."""
+    from jaxpitch.jobs.robustness import check_out_folder
+
+    if os.path.isdir(args.out):
+        raise ValueError(f"--out {args.out}: is a folder; expected the landmarks CSV file to write")
+    check_out_folder(os.path.dirname(os.path.abspath(args.out)), "--out")
+    for option, given in (("--control", args.control), ("--points", args.points)):
+        if os.path.exists(args.out) and os.path.exists(given) and os.path.samefile(args.out, given):
+            raise ValueError(f"--out {args.out}: is the {option} file; writing it would overwrite the input")
+
+
 def main(argv=None) -> int:
     return run_guarded("reconstruct", _run, parse_args(argv))
 
 
 def _run(args) -> int:
     from jaxpitch import dlt
-    from jaxpitch.capture import JOINT_CENTRES, OBP_COLUMNS
+    from jaxpitch.capture import JOINT_CENTRES, OBP_COLUMNS, CaptureError
     from jaxpitch.files import atomic_write_text
 
+    _check_out(args)
     control = read_control(args.control)
     cams = list(control)
-    calib = {c: dlt.calibrate(*control[c]) for c in cams}
+    t, uv, mask = read_points(args.points, cams)  # every file read and checked before anything is compiled
+    unused = [c for i, c in enumerate(cams) if not mask[i].any()]
+    if unused:
+        log.warning(f"{args.points}: camera(s) {', '.join(map(repr, unused))} of {args.control} have no digitised "
+                    "points; calibrated but unused")
+    calib = {}
+    for c in cams:
+        try:
+            calib[c] = dlt.calibrate(*control[c])
+        except ValueError as e:  # a near-degenerate set the spread check let through: name the file and camera
+            raise CaptureError(f"{args.control}: camera {c!r}: {e}") from None
     for c in cams:
         log.info(f"reconstruct: camera {c}: {len(control[c][0])} control points, RMS reprojection error "
                  f"{float(calib[c].rms_residual):.3g} image units")
-    t, uv, mask = read_points(args.points, cams)
     rec = dlt.reconstruct(np.stack([np.asarray(calib[c].params) for c in cams]), uv, mask)
     pts = np.asarray(rec.points).reshape(t.size, len(JOINT_CENTRES), 3)
     res = np.asarray(rec.residual)
