@@ -25,6 +25,7 @@ import argparse
 import logging
 import math
 import os
+import re
 import sys
 import time
 
@@ -43,7 +44,7 @@ from jaxpitch.jobs.cli import (  # noqa: E402
     ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
     setup_parallel,
 )
-from jaxpitch.jobs.robustness import CAPTURE_FILE  # noqa: E402
+from jaxpitch.jobs.robustness import CAPTURE_FILE, check_out_folder  # noqa: E402
 from jaxpitch.jobs.sweep_balls import (  # noqa: E402
     EXIT_UNCONVERGED, FULL, add_budget_options, add_compile_cache_options, budget_of, config_of, setup_compile_cache,
 )
@@ -73,10 +74,11 @@ def parse_args(argv=None):
                         "grid radius, half-length A x radius, same mass")
     p.add_argument("--initial-motions", metavar="NAMES", default=",".join(presets.BALL_MAP_INITIAL_MOTIONS),
                    help="comma-separated initial motions: 'default' (jaxpitch's fastball) and/or OBP pitch ids in "
-                        f"--capture (default {','.join(presets.BALL_MAP_INITIAL_MOTIONS)}); a missing capture file "
-                        "skips its pitches with a warning")
-    p.add_argument("--capture", metavar="FILE", default=os.path.normpath(CAPTURE_FILE),
-                   help="OBP joint-centre CSV of the captured pitches (default ../shared/data/obp/landmarks_1031.csv)")
+                        f"--capture (default {','.join(presets.BALL_MAP_INITIAL_MOTIONS)}); when the default capture "
+                        "file is absent its pitches are skipped with a warning")
+    p.add_argument("--capture", metavar="FILE", default=None,
+                   help="OBP joint-centre CSV of the captured pitches (default ../shared/data/obp/landmarks_1031.csv); "
+                        "a FILE given must exist and applies only to pitch ids in --initial-motions")
     p.add_argument("--quick", action="store_true",
                    help=f"a smoke test: a {QUICK['grid']} x {QUICK['grid']} grid (unless --masses/--radii/--grid), "
                         f"{QUICK['n_basis']} B-splines, {QUICK['max_iter']} BFGS iterations, {QUICK['max_outer']} "
@@ -91,7 +93,25 @@ def parse_args(argv=None):
     add_compile_cache_options(p)
     add_parallel_options(p)
     add_logging_options(p, progress_every=True)
-    return p.parse_args(argv)
+    return p.parse_args(_glued(argv, ("--masses", "--radii")))
+
+
+def _glued(argv, options):
+    """``--masses -1:2:3`` as ``--masses=-1:2:3``.
+
+    argparse takes a value that starts with '-' (and is not a plain number) for an option and
+    answers "expected one argument"; glued to its option, :func:`parse_axis` names what is wrong.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in options and i + 1 < len(argv) and re.match(r"-[\d.]", argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
 
 
 def parse_axis(text: str, option: str) -> np.ndarray:
@@ -130,11 +150,33 @@ def initial_motions(names, capture):
         elif not os.path.isfile(capture):
             skipped[name] = f"capture file not found: {capture}"
         else:
-            from jaxpitch.capture import load_motion
+            from jaxpitch.capture import CaptureError, load_motion
 
-            motion, fit = load_motion(capture, pitch=name, return_fit=True)  # bad pitch id: CaptureError, one line
+            try:
+                motion, fit = load_motion(capture, pitch=name, return_fit=True)
+            except CaptureError as e:  # the message names the file; say which option and pitch read it
+                raise CaptureError(f"--initial-motions {name} (--capture): {e}") from None
             motions[name] = (fit.arm, motion, f"OBP pitch {name}")
     return motions, skipped
+
+
+def _capture_of(args, names) -> str:
+    """The capture file of the pitch ids in ``names``; ValueError for a --capture that does not apply.
+
+    A --capture given must be used by a pitch id and, when the map also has other motions, exist
+    (with only pitch ids the "none available" error follows); the default, when absent, skips
+    its pitches with a warning (the shared data may not be there).
+    """
+    if args.capture is None:
+        return os.path.normpath(CAPTURE_FILE)
+    pitches = [n for n in names if n != "default"]
+    if not pitches:
+        raise ValueError("--capture: only applies to OBP pitch ids in --initial-motions; "
+                         f"--initial-motions {','.join(names)} uses the default motion only")
+    if not os.path.isfile(args.capture) and len(pitches) < len(names):
+        raise FileNotFoundError(f"--capture {args.capture}: file not found (needed by --initial-motions "
+                                f"{','.join(pitches)})")
+    return args.capture
 
 
 def main(argv=None) -> int:
@@ -157,9 +199,12 @@ def _run(args) -> int:
     mode = budget_of(mode, args)
     if args.batch < 1:
         raise ValueError(f"--batch: expected a positive integer, got {args.batch}")
-    masses = parse_axis(args.masses, "--masses") if args.masses else ballmap.log_grid(
+    if args.grid is not None and args.masses is not None and args.radii is not None:
+        raise ValueError(f"--grid {args.grid}: only applies to an axis without its own list, but --masses and "
+                         "--radii give both; leave --grid out")
+    masses = parse_axis(args.masses, "--masses") if args.masses is not None else ballmap.log_grid(
         *presets.BALL_MAP_MASS_RANGE, mode["grid"])
-    radii = parse_axis(args.radii, "--radii") if args.radii else ballmap.log_grid(
+    radii = parse_axis(args.radii, "--radii") if args.radii is not None else ballmap.log_grid(
         *presets.BALL_MAP_RADIUS_RANGE, mode["grid"])
     if not (math.isfinite(args.aspect) and args.aspect >= 1.0):
         raise ValueError(f"--aspect: expected a ratio >= 1 (1: spheres, > 1: prolate spheroids), got {args.aspect}")
@@ -168,9 +213,11 @@ def _run(args) -> int:
         raise ValueError(f"--initial-motions: expected at least one name ('default' or an OBP pitch id), "
                          f"got {args.initial_motions!r}")
     names = list(dict.fromkeys(names))
+    capture = _capture_of(args, names)
+    check_out_folder(args.out)
     if not args.no_compile_cache:
         setup_compile_cache(args.compile_cache)
-    motions, skipped = initial_motions(names, args.capture)
+    motions, skipped = initial_motions(names, capture)
     if not motions:
         raise ValueError(f"--initial-motions: none available ({'; '.join(f'{k}: {v}' for k, v in skipped.items())})")
     for name, why in skipped.items():
