@@ -130,6 +130,58 @@ def test_sigint_restores_the_default_handler_and_reports_once(tmp_path, capsys):
     time.sleep(cli.INTERRUPT_DEADLINE_S + 0.3)
 
 
+#: A job whose one compiled call runs for seconds: the main thread cannot take a signal until it returns.
+STUCK_JOB = """
+import sys, jax, jax.numpy as jnp
+from jaxpitch.jobs import cli
+
+def run(_args):
+    loop = jax.jit(lambda x: jax.lax.fori_loop(0, 2_000_000_000, lambda i, x: x * 1.0000001 + 1e-9, x))
+    x = jnp.ones(())
+    step = loop.lower(x).compile()
+    print("computing", flush=True)
+    return int(step(x) > 0)
+
+def main():
+    return cli.run_guarded("stuck", run, None)
+
+sys.exit(main())
+"""
+
+
+def test_a_job_stuck_in_a_compiled_call_still_ends_in_time_and_a_second_signal_at_once(tmp_path):
+    job = tmp_path / "stuck.py"
+    job.write_text(STUCK_JOB)
+    procs = [subprocess.Popen([sys.executable, str(job)], cwd=ROOT, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(2)]
+    try:
+        for p in procs:
+            assert p.stdout.readline().strip() == "computing", p.stderr.read()[-2000:]
+        sent = time.monotonic()
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        time.sleep(0.2)
+        procs[1].send_signal(signal.SIGINT)  # the second Ctrl-C
+        ended = [None, None]
+        while None in ended and time.monotonic() - sent < 30:
+            for k, p in enumerate(procs):
+                if ended[k] is None and p.poll() is not None:
+                    ended[k] = time.monotonic() - sent
+            time.sleep(0.01)
+        for p in procs:
+            _, err = p.communicate(timeout=30)
+            lines = err.strip().splitlines()
+            assert p.returncode == 130 and len(lines) == 1, err[-2000:]
+            assert lines[0].startswith("stuck: interrupted by SIGINT: nothing to resume"), lines
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    # the first ends at the watcher's deadline, the second at once after the second signal
+    assert cli.INTERRUPT_DEADLINE_S - 0.1 < ended[0] < LATENCY_S and ended[1] < 1.0, ended
+
+
 def _closed_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -43,6 +43,7 @@ import glob
 import logging
 import math
 import os
+import select
 import shlex
 import signal
 import socket
@@ -287,8 +288,9 @@ class _InterruptGuard:
     which, :data:`INTERRUPT_DEADLINE_S` after the signal, writes the line itself and ends the process if
     the main thread has not (or if the interpreter's exit is held up, e.g. by device work in flight or
     the other processes of a run); it does nothing when control went back to a live caller (a library
-    or a test calling run_guarded). The first signal restores the default handlers: a second one ends
-    the process at once. Off the main thread (where Python allows no handlers) it does nothing.
+    or a test calling run_guarded). A second signal ends the process at once: the first one restores
+    the default handlers, and before the main thread has taken it the watcher ends the process. Off
+    the main thread (where Python allows no handlers) the guard does nothing.
     """
 
     def __init__(self, name: str):
@@ -350,16 +352,15 @@ class _InterruptGuard:
 
     def _watch(self):
         try:
-            while True:
-                data = os.read(self.read_fd, 1)
-                if not data:  # the job ended without an interrupt
-                    return
-                if data[0] in INTERRUPT_SIGNALS:
-                    break
-            signum = data[0]
-            time.sleep(INTERRUPT_DEADLINE_S)
+            signum = self._next_signal(None)
+            if signum is _CLOSED:  # the job ended without an interrupt
+                return
+            # until the deadline, a second signal that the stuck main thread cannot take ends the process at once
+            again = self._next_signal(INTERRUPT_DEADLINE_S)
+            if again is _CLOSED:  # the guard is done: the main thread took the signal and went on
+                return
             with self.lock:
-                force = not self.written or not threading.main_thread().is_alive()
+                force = again is not None or not self.written or not threading.main_thread().is_alive()
             if force:  # the main thread is stuck in a compiled call, or the interpreter's exit is held up
                 status = self.report(signum, direct=True)
                 _flush_std_streams()
@@ -367,6 +368,27 @@ class _InterruptGuard:
         finally:
             with contextlib.suppress(OSError):
                 os.close(self.read_fd)
+
+    def _next_signal(self, timeout):
+        """The next SIGINT / SIGTERM the wakeup pipe reports within ``timeout`` s (None: no limit).
+
+        None when the time is up first, :data:`_CLOSED` when the pipe is closed (the guard has exited).
+        """
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            ready, _, _ = select.select([self.read_fd], [], [], left)
+            if not ready:
+                return None
+            data = os.read(self.read_fd, 1)
+            if not data:
+                return _CLOSED
+            if data[0] in INTERRUPT_SIGNALS:
+                return data[0]
+
+
+#: What :meth:`_InterruptGuard._next_signal` returns once the wakeup pipe is closed.
+_CLOSED = -1
 
 
 def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
