@@ -1,15 +1,20 @@
-"""Atomic file writing: an interrupted run never leaves a half-written output.
+"""Atomic file writing, and one run per output folder: an interrupted run never leaves a half-written output.
+
+A job holds its folder's lock (:func:`output_lock`) while it runs and lists what it wrote in
+the folder's manifest, so a later run removes only files an earlier run listed.
 
 File I/O only; never imported by the core modules.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import re
 import secrets
+import time
 
 import numpy as np
 
@@ -112,3 +117,69 @@ def remove_stale_temporaries(folder) -> list:
             os.remove(path)
             gone.append(name)
     return gone
+
+
+# ------------------------------------------------------------------------------ one run per output folder
+#: The lock file a job holds in its output folder while it runs (flock: released by the kernel when
+#: the process ends, however it ends, so a killed run never leaves a stale lock).
+LOCK_NAME = ".jaxpitch.lock"
+#: The list of the files a run wrote, so that a later run removes only what an earlier one made.
+MANIFEST_NAME = "manifest.json"
+
+
+class OutputInUse(OSError):
+    """Another running job holds the output folder's lock."""
+
+
+@contextlib.contextmanager
+def output_lock(folder, job: str, option: str = "--out"):
+    """Hold ``folder``'s lock while the block runs; raises :class:`OutputInUse` when another run holds it.
+
+    Two jobs on one folder would delete or interleave each other's files; the second is refused at
+    once with a line naming the folder, ``option`` and the run holding it (its pid, job and start).
+    The folder is created. The lock file stays (removing it would let a third run lock a new file
+    while the second holds the old one); its content names the holder.
+
+    Args: folder: the output folder; job: this run's name for the holder line; option: the
+    command-line option that named the folder.
+    """
+    import fcntl
+
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, LOCK_NAME)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 400).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise OutputInUse(f"{option} {folder}: in use by another run ({holder}); wait for it to finish or give "
+                          f"another {option}") from None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()}, {job}, started {time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode())
+        yield path
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def read_manifest(folder) -> set:
+    """The relative paths an earlier run listed in ``folder``'s :data:`MANIFEST_NAME`; empty when none or unreadable.
+
+    An unreadable manifest lists nothing, so nothing is removed on its account.
+    """
+    try:
+        with open(os.path.join(os.fspath(folder), MANIFEST_NAME)) as f:
+            files = json.load(f).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {os.path.normpath(p) for p in files if isinstance(p, str) and not os.path.isabs(p) and ".." not in p.split("/")}
+
+
+def write_manifest(folder, paths, job: str) -> str:
+    """Write ``folder``'s :data:`MANIFEST_NAME`: the files of ``paths`` (absolute or relative) below it, atomically."""
+    folder = os.path.abspath(os.fspath(folder))
+    rel = sorted({os.path.relpath(os.path.abspath(p), folder) for p in paths})
+    return atomic_write_json(os.path.join(folder, MANIFEST_NAME), {"job": job, "files": rel})

@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 from jaxpitch import analysis, markers, plotting, presets
-from jaxpitch.files import atomic_save_npz, atomic_write_json, atomic_write_text
+from jaxpitch.files import atomic_save_npz, atomic_write_json, atomic_write_text, read_manifest, write_manifest
 from jaxpitch.flight import ball_flight
 from jaxpitch.model import ARM, JOINT_INDEX, N_TRUNK
 from jaxpitch.motion import Motion, derivatives
@@ -576,7 +576,8 @@ def report_markdown(rep: SweepReport, figures) -> str:
     return "\n".join(lines) + "\n"
 
 
-def remove_stale_outputs(out, names, *, c3d: bool | None = None, formats=None, animation=None) -> list:
+def remove_stale_outputs(out, names, *, c3d: bool | None = None, formats=None, animation=None,
+                         listed: set | None = None) -> list:
     """Remove per-ball outputs an earlier run left in ``out``; returns their names.
 
     Those of :data:`PER_BALL_OUTPUTS`, :data:`OPTIONAL_PER_BALL_OUTPUTS`, :data:`OPTIONAL_PER_BALL_FIGURES`
@@ -585,7 +586,9 @@ def remove_stale_outputs(out, names, *, c3d: bool | None = None, formats=None, a
     ball still in the run holds an earlier motion. With ``formats`` (the figure formats the run
     wrote), every ``.pdf`` / ``.svg`` figure of a format not among them, per ball and of
     :data:`FIGURES`, for the same reason; with ``animation="gif"`` (a run that wrote a new GIF
-    and no MP4), ``animation.mp4``.
+    and no MP4), ``animation.mp4``. With ``listed`` (the relative paths an earlier run's manifest
+    listed, :func:`jaxpitch.files.read_manifest`), only those: a file no run of the main job
+    wrote (the user's, another job's) is never removed.
     """
     patterns = PER_BALL_OUTPUTS + OPTIONAL_PER_BALL_OUTPUTS + OPTIONAL_PER_BALL_FIGURES + PER_BALL_MODEL_FILES
     keep = {os.path.normpath(pattern.format(n)) for pattern in patterns for n in names}
@@ -602,11 +605,11 @@ def remove_stale_outputs(out, names, *, c3d: bool | None = None, formats=None, a
     for pattern in patterns:
         for path in glob.glob(os.path.join(out, pattern.format("*"))):
             rel = os.path.relpath(path, out)
-            if rel not in keep:
+            if rel not in keep and (listed is None or rel in listed):
                 os.remove(path)
                 gone.append(rel)
     for rel in extra:
-        if os.path.isfile(os.path.join(out, rel)):
+        if (listed is None or rel in listed) and os.path.isfile(os.path.join(out, rel)):
             os.remove(os.path.join(out, rel))
             gone.append(rel)
     return sorted(gone)
@@ -628,19 +631,22 @@ def write_all(rep: SweepReport, out_dir, *, animation="gif", formats=("png",), c
       animation_frames: the animation's frames at most (:func:`write_figures`).
     Per-ball outputs of balls no longer in the run, and C3D files, PDF / SVG figures and
     animation.mp4 that this run did not write (they would hold an earlier motion), are
-    removed (one progress line says which).
+    removed (one progress line says which), but only those an earlier run listed in the folder's
+    ``manifest.json``, which this run writes last (:func:`jaxpitch.files.write_manifest`).
     docs/outputs.md describes every file.
     """
     out = os.path.abspath(os.fspath(out_dir))
     os.makedirs(out, exist_ok=True)
+    listed = read_manifest(out)  # what an earlier run wrote: the only files it may remove
     files = write_data(rep, out, c3d=c3d) + write_models(rep, out)
     figs = write_figures(rep, out, animation=animation, formats=formats, animation_frames=animation_frames)
     if plotting.animation_mode(animation) != "none":  # what was written: "mp4" may have fallen back to the GIF
         animation = "mp4" if any(f.endswith(".mp4") for f in figs) else "gif"
-    stale = remove_stale_outputs(out, rep.names, c3d=c3d, formats=formats, animation=animation)
+    stale = remove_stale_outputs(out, rep.names, c3d=c3d, formats=formats, animation=animation, listed=listed)
     if stale and progress:
         progress(f"removed {len(stale)} file(s) an earlier run left (balls not in this run, or C3D, PDF, SVG or "
                  f"MP4 files this run did not write): {', '.join(stale)}")
     files += figs
     files.append(atomic_write_text(os.path.join(out, "report.md"), report_markdown(rep, figs)))
+    files.append(write_manifest(out, files, "sweep_balls"))
     return files

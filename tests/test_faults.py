@@ -332,3 +332,68 @@ def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path
     a, b = _outputs(ref), _outputs(run)
     for key in a:
         assert a[key] == b[key], key
+
+
+# --------------------------------------------------------------------------------------------
+# One run per output folder: a lock, and a manifest that bounds what a later run may remove.
+# --------------------------------------------------------------------------------------------
+def test_the_output_lock_refuses_a_second_holder_and_is_released(tmp_path):
+    from jaxpitch.files import LOCK_NAME, OutputInUse, output_lock
+
+    with output_lock(tmp_path / "out", "first job"):
+        with pytest.raises(OutputInUse, match=r"--out .*out: in use by another run \(pid \d+, first job, started "):
+            with output_lock(tmp_path / "out", "second job"):
+                pass
+    with output_lock(tmp_path / "out", "third job"):  # released on exit: a later run takes it
+        assert "third job" in (tmp_path / "out" / LOCK_NAME).read_text()
+
+
+_HOLD = """
+import sys, time
+from jaxpitch.files import output_lock
+with output_lock(sys.argv[1], "holder"):
+    print("held", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_second_job_on_the_same_out_is_refused_in_one_line(tmp_path):
+    """A running job holds --out: the main job on the same folder exits 2 at once, naming it, writing nothing."""
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        p = cli("experiments.sweep_balls", "--quick", "--balls", "golf", "--out", out, "--no-compile-cache")
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1, p.stderr
+        assert "in use by another run" in lines[0] and str(out) in lines[0] and "holder" in lines[0]
+        assert sorted(os.listdir(out)) == [".jaxpitch.lock"]  # nothing written, nothing removed
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder killed (-9): the kernel released its lock, no stale lock file blocks the next run
+    from jaxpitch.files import output_lock
+
+    with output_lock(out, "after the kill"):
+        pass
+
+
+def test_the_cleanup_removes_only_what_an_earlier_run_listed(tmp_path):
+    from jaxpitch import report
+    from jaxpitch.files import MANIFEST_NAME, read_manifest, write_manifest
+
+    per_ball = report.PER_BALL_OUTPUTS
+    for n in ("golf", "tennis", "basketball"):
+        for pattern in per_ball:
+            (tmp_path / pattern.format(n)).write_bytes(b"png")
+    listed = [tmp_path / p.format(n) for p in per_ball for n in ("golf", "tennis")]  # basketball: another job's
+    write_manifest(tmp_path, listed, "sweep_balls")
+    assert read_manifest(tmp_path) == {p.format(n) for p in per_ball for n in ("golf", "tennis")}
+    gone = report.remove_stale_outputs(str(tmp_path), ["golf"], listed=read_manifest(tmp_path))
+    assert gone == sorted(p.format("tennis") for p in per_ball)
+    assert all((tmp_path / p.format("basketball")).exists() for p in per_ball)  # never listed: never removed
+    # a manifest that cannot be read lists nothing, so nothing is removed on its account
+    for text in ("{", "[1, 2]", '{"files": ["../../etc/passwd", "/abs", 3]}'):
+        (tmp_path / MANIFEST_NAME).write_text(text)
+        assert read_manifest(tmp_path) == set()
+    assert report.remove_stale_outputs(str(tmp_path), ["golf"], listed=read_manifest(tmp_path)) == []

@@ -229,7 +229,7 @@ def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
     assert rep.names == ["golf", "basketball"] and rep.unconverged == []
     files = report.write_all(rep, tmp_path, animation=False)
     names = sorted(os.path.relpath(f, tmp_path) for f in files)
-    assert names == sorted(["table3.csv", "table3.md", "motions.npz", "summary.json", "report.md",
+    assert names == sorted(["table3.csv", "table3.md", "motions.npz", "summary.json", "report.md", "manifest.json",
                             "hand_acceleration.png", "hand_jerk.png", "figure4_stick_figures.png", *report.MODEL_FILES]
                            + [p.format(n) for p in report.PER_BALL_OUTPUTS + report.PER_BALL_MODEL_FILES
                               for n in ("golf", "basketball")])
