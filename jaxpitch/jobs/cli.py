@@ -353,11 +353,11 @@ class _InterruptGuard:
     def _watch(self):
         try:
             signum = self._next_signal(None)
-            if signum is _CLOSED:  # the job ended without an interrupt
+            if signum == _CLOSED:  # the job ended without an interrupt
                 return
             # until the deadline, a second signal that the stuck main thread cannot take ends the process at once
             again = self._next_signal(INTERRUPT_DEADLINE_S)
-            if again is _CLOSED:  # the guard is done: the main thread took the signal and went on
+            if again == _CLOSED:  # the guard is done: the main thread took the signal and went on
                 return
             with self.lock:
                 force = again is not None or not self.written or not threading.main_thread().is_alive()
