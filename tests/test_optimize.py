@@ -43,6 +43,7 @@ def baseball_result(setup):
     return jax.jit(optimize, static_argnames="config")(arm, m, BALLS["baseball"], config=CONFIG)
 
 
+@pytest.mark.verification
 def test_converges_to_a_verified_stationary_point(setup, baseball_result):
     arm, m = setup
     r = baseball_result
@@ -68,6 +69,7 @@ def test_converges_to_a_verified_stationary_point(setup, baseball_result):
     assert bool(chk.one_sided_converge) and bool(chk.gradient_ok) and bool(chk.agrees)  # the library's verdict
 
 
+@pytest.mark.verification
 def test_a_wrong_gradient_is_caught(setup, baseball_result):
     """One term's share of the gradient scaled by WRONG_SCALE (E itself unchanged): the check must say so.
 

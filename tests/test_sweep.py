@@ -217,6 +217,7 @@ def test_resume_an_unfinished_sweep_equals_an_uninterrupted_one(tmp_path, small_
     assert "is for other inputs" in lines[0]
 
 
+@pytest.mark.verification
 def test_the_outputs_are_a_library_call(tmp_path, small_sweep):
     """jaxpitch.report.analyse + write_all give a Python user the CLI's outputs (no CLI involved)."""
     (arm, m, balls, cfg), res = small_sweep
