@@ -146,6 +146,8 @@ def output_lock(folder, job: str, option: str = "--out"):
     import fcntl
 
     folder = os.fspath(folder)
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise NotADirectoryError(f"{option} {folder}: expected a folder, found a file")
     os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, LOCK_NAME)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)

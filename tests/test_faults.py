@@ -357,17 +357,28 @@ with output_lock(sys.argv[1], "holder"):
 """
 
 
-def test_a_second_job_on_the_same_out_is_refused_in_one_line(tmp_path):
-    """A running job holds --out: the main job on the same folder exits 2 at once, naming it, writing nothing."""
+#: Each job that writes a folder, with arguments that reach its lock before any optimisation.
+LOCKING_JOBS = [
+    ("experiments.sweep_balls", ["--quick", "--balls", "golf", "--no-compile-cache"]),
+    ("experiments.robustness", ["--runs", "default", "--balls", "golf", "--devices", "1"]),
+    ("experiments.ball_map", ["--quick", "--initial-motions", "default", "--no-compile-cache", "--devices", "1"]),
+    ("experiments.import_capture", ["LANDMARKS"]),
+]
+
+
+def test_a_second_job_on_the_same_out_is_refused_in_one_line(tmp_path, obp_dir):
+    """A running job holds --out: every job on the same folder exits 2 at once, naming it, writing nothing."""
     out = tmp_path / "out"
     holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         assert holder.stdout.readline().strip() == "held"
-        p = cli("experiments.sweep_balls", "--quick", "--balls", "golf", "--out", out, "--no-compile-cache")
-        lines = p.stderr.strip().splitlines()
-        assert p.returncode == 2 and len(lines) == 1, p.stderr
-        assert "in use by another run" in lines[0] and str(out) in lines[0] and "holder" in lines[0]
-        assert sorted(os.listdir(out)) == [".jaxpitch.lock"]  # nothing written, nothing removed
+        for module, args in LOCKING_JOBS:
+            args = [str(obp_dir / "landmarks_1031.csv") if a == "LANDMARKS" else a for a in args]
+            p = cli(module, *args, "--out", out)
+            lines = p.stderr.strip().splitlines()
+            assert p.returncode == 2 and len(lines) == 1, (module, p.stderr)
+            assert "in use by another run" in lines[0] and str(out) in lines[0] and "holder" in lines[0], module
+            assert sorted(os.listdir(out)) == [".jaxpitch.lock"], module  # nothing written, nothing removed
     finally:
         holder.kill()
         holder.wait()

@@ -41,8 +41,8 @@ import numpy as np  # noqa: E402
 
 from jaxpitch import presets  # noqa: E402
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
-    setup_parallel,
+    ArgumentParser, add_logging_options, add_parallel_options, hold_output, job_logger, progress_every_of,
+    run_guarded, setup_parallel,
 )
 from jaxpitch.jobs.robustness import CAPTURE_FILE, check_out_folder  # noqa: E402
 from jaxpitch.jobs.sweep_balls import (  # noqa: E402
@@ -227,6 +227,7 @@ def _run(args) -> int:
     from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
     set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"))  # one per initial motion
     os.makedirs(out, exist_ok=True)
+    hold_output(out)  # one run per folder until the job ends
     stale = remove_stale_temporaries(out)
     if stale:
         log.info(f"  removed {len(stale)} temporary file(s) an interrupted run left in {out}")

@@ -224,6 +224,26 @@ _resume_hint: ResumeHint | None = None
 _job_name = "jaxpitch"
 #: This process's number in a run of several processes (:func:`setup_parallel`), else 0.
 _this_process = 0
+#: What the job running now holds until it ends (its output folder's lock: :func:`hold_output`).
+_held: contextlib.ExitStack | None = None
+
+
+def hold_output(folder, option: str = "--out") -> None:
+    """Take ``folder``'s lock (:func:`jaxpitch.files.output_lock`) until the job ends; only process 0 takes it.
+
+    A second job on the same folder is refused at once (one line naming the folder and the holder,
+    exit 2, under :func:`run_guarded`). Outside run_guarded (a library caller) the lock is held until
+    the process ends.
+    """
+    from jaxpitch.files import output_lock
+
+    if _this_process:  # the other processes of a run never write the folder
+        return
+    lock = output_lock(folder, f"{_job_name} {option} {os.fspath(folder)}", option=option)
+    if _held is not None:
+        _held.enter_context(lock)
+    else:
+        lock.__enter__()
 
 
 def set_resume_hint(checkpoints, flag: str | None = "--resume") -> None:
@@ -398,10 +418,11 @@ def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
     ``JAX_PLATFORMS`` and EXIT_BAD_INPUT; SIGINT / SIGTERM, one line saying what is saved and how to
     resume (:func:`set_resume_hint`) and 128 + the signal's number (:class:`_InterruptGuard`).
     """
-    global _resume_hint, _job_name, _this_process
+    global _resume_hint, _job_name, _this_process, _held
     _resume_hint, _job_name, _this_process = None, name, 0
     one_line_warnings(name)
-    with job_logging(name, level_of(args), indent), _InterruptGuard(name) as guard:
+    with job_logging(name, level_of(args), indent), _InterruptGuard(name) as guard, contextlib.ExitStack() as held:
+        _held = held
         try:
             return run(args)
         except KeyboardInterrupt as e:  # JobInterrupted, or raised without the guard's handler (off the main thread)
@@ -421,6 +442,8 @@ def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
                 raise
             print(f"{name}: error: {problem}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        finally:
+            _held = None
 
 
 def _ends_the_process(frame) -> bool:

@@ -28,7 +28,9 @@ from jaxpitch.jobs.compile_flags import prefer_fast_compile  # noqa: E402
 
 prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
-from jaxpitch.jobs.cli import ArgumentParser, add_logging_options, job_logger, run_guarded  # noqa: E402
+from jaxpitch.jobs.cli import (  # noqa: E402
+    ArgumentParser, add_logging_options, hold_output, job_logger, run_guarded,
+)
 
 #: The job's lines (--quiet: none; jaxpitch.jobs.cli).
 log = job_logger("import_capture")
@@ -126,10 +128,11 @@ def run(args) -> int:
         kwargs["pronation"] = math.radians(args.pronation)
     if args.stature is not None:
         kwargs["stature"] = args.stature
-    motion, rep = capture.load_motion(args.file, **kwargs)
-    idx, ball_speed, hand_speed = capture.rule_release(rep.arm, motion)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)  # one run per folder until the job ends, taken before the fit's work
+    motion, rep = capture.load_motion(args.file, **kwargs)
+    idx, ball_speed, hand_speed = capture.rule_release(rep.arm, motion)
     what = f"pitch {rep.pitch}, " if rep.pitch else ""
     filt = "unfiltered" if rep.filter_hz is None else f"low-pass {rep.filter_hz:g} Hz"
     log.info(f"file: {rep.source} ({rep.kind}, {what}{rep.handedness}-handed, stature {rep.stature:.3f} m, {filt})")

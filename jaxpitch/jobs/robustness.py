@@ -39,8 +39,8 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
-    setup_parallel,
+    ArgumentParser, add_logging_options, add_parallel_options, hold_output, job_logger, progress_every_of,
+    run_guarded, setup_parallel,
 )
 from jaxpitch.jobs.sweep_balls import FULL, config_of  # noqa: E402
 from jaxpitch import presets  # noqa: E402
@@ -215,6 +215,7 @@ def _run(args) -> int:
     from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
     set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"), flag=None)  # every run resumes by itself
     os.makedirs(out, exist_ok=True)
+    hold_output(out)  # one run per folder until the job ends
     log.info(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
     t0 = time.perf_counter()
     results = {}
