@@ -207,15 +207,15 @@ def _run(args) -> int:
             raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
     capture, skipped = _capture_of(args, runs)
     check_out_folder(args.out)
-    cache = {}
-    for source in dict.fromkeys(GRID[r][0] for r in runs if r not in skipped):
-        _initial(source, capture, cache)  # every capture read and fitted before the first optimisation
     balls = {n: BALLS[n] for n in names}
     out = os.path.abspath(args.out)
     from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
     set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"), flag=None)  # every run resumes by itself
     os.makedirs(out, exist_ok=True)
     hold_output(out)  # one run per folder until the job ends
+    cache = {}
+    for source in dict.fromkeys(GRID[r][0] for r in runs if r not in skipped):
+        _initial(source, capture, cache)  # every capture read and fitted before the first optimisation
     log.info(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
     t0 = time.perf_counter()
     results = {}
