@@ -120,7 +120,7 @@ def run(args) -> int:
     from jaxpitch import capture  # noqa: PLC0415
     from jaxpitch.jobs.robustness import check_out_folder  # noqa: PLC0415
 
-    check_out_folder(args.out)  # before the fit: a file in the way fails at once, not after it
+    check_out_folder(args.out)  # a file or a read-only folder in the way, named (mkdir says '[Errno 17] File exists')
     filter_hz = None if args.no_filter else ("auto" if args.filter_hz is None else args.filter_hz)
     kwargs = dict(pitch=args.pitch, kind=args.kind, handedness=args.handedness, filter_hz=filter_hz,
                   window="auto" if args.window is None else tuple(args.window), return_fit=True)
