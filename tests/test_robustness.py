@@ -66,15 +66,13 @@ def test_rerun_reuses_finished_runs(tiny_run, capsys):
     (["--balls", "golf,moon"], "--balls: unknown moon"),
     (["--max-iter", "0"], "--max-iter: expected a positive integer"),
     (["--processes", "2", "--process-id", "0"], "--processes 2: needs --coordinator HOST:PORT"),  # the jobs' --devices
-    (["--runs", "capture_1031_2", "--capture", "/nonexistent/x.csv"], None),
+    # the only runs asked for need a capture that is not there: nothing valid to do is an error, not empty tables
+    (["--runs", "capture_1031_2", "--capture", "/nonexistent/x.csv"], "--capture /nonexistent/x.csv: file not found"),
 ])
 def test_bad_arguments_one_line_error(tmp_path, capsys, monkeypatch, argv, message):
     monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)  # --processes would take it as --coordinator
     rc = robustness.main(argv + ["--out", str(tmp_path)])
     err = capsys.readouterr().err
-    if message is None:  # a missing capture skips its runs, with the reason in the table
-        assert rc == 0 and "skipped, capture file not found" in (tmp_path / "robustness.md").read_text()
-        return
     assert rc == 2 and message in err and "Traceback" not in err and err.count("\n") == 1
 
 
