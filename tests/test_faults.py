@@ -317,7 +317,7 @@ def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path
     # kill -9 right after the first checkpoint: nothing but the checkpoint (and no temporary) is left
     rc, out, _ = _sweep(run, kill_on="outer 1/3")
     assert rc == -9 and "outer 2/3" not in out
-    assert sorted(p.name for p in run.iterdir()) == ["checkpoint.npz"]
+    assert sorted(p.name for p in run.iterdir()) == [".jaxpitch.lock", "checkpoint.npz"]  # and the folder's lock
     # resume, killed again while it writes the figures
     rc, out, _ = _sweep(run, "--resume", kill_on="analysing and plotting")
     assert rc == -9 and "resuming from" in out and "1 outer iteration(s) done" in out and "outer 2/3" in out

@@ -4,12 +4,15 @@ Table-driven: every empty, header-only, degenerate or missing input of ``import_
 ``reconstruct``, ``robustness`` and ``ball_map`` (and of the capture readers they use), and every
 option given where it does not apply, goes through the real CLI (a subprocess) and must end in ONE
 stderr line (warnings aside) that names the file, camera, pitch or option and what is wrong, with
-exit status 2, no traceback and no output written. Every case fails before any JAX compilation, so
-a case costs a process start (mostly importing JAX); the selected cases run side by side.
+exit status 2, no traceback and no output written. Every case fails before any JAX compilation (the
+real processes log their compilations: none may appear); one case per job runs as a real process
+(side by side), the others through the job's ``main`` in this process.
 """
 
 import concurrent.futures
+import contextlib
 import csv
+import io
 import os
 import pathlib
 import shutil
@@ -186,19 +189,38 @@ def _argv(case, d, out):
     return [a.format(**{"in": d, "out": out}) for a in args]
 
 
+#: The cases that also go through a real process (one per job; the others call the job's ``main``, the
+#: CLI's own code path, in this process: a process start costs ~2.5 s of one core, mostly importing JAX).
+REAL_PROCESS = ("capture_empty_csv", "control_coplanar", "robustness_capture_missing", "ball_map_masses_empty")
+
+
 def _cli(job, argv):
     """The job's real CLI; JAX logs every compilation to stderr, so one would break the one-line check."""
     return subprocess.run([sys.executable, "-m", f"experiments.{job}", *argv], cwd=ROOT, capture_output=True,
                           text=True, timeout=120, env={**os.environ, "JAX_LOG_COMPILES": "1"})
 
 
+def _in_process(job, argv):
+    """The job's ``main(argv)`` here, its stderr captured: (exit status, stderr)."""
+    import importlib
+
+    main = importlib.import_module(f"jaxpitch.jobs.{job}").main
+    err = io.StringIO()
+    shown = warnings.showwarning  # main() installs a one-line printer
+    try:
+        with contextlib.redirect_stderr(err):
+            try:
+                rc = main(argv)
+            except SystemExit as e:  # argparse errors
+                rc = e.code
+    finally:
+        warnings.showwarning = shown
+    return subprocess.CompletedProcess([job, *argv], rc, "", err.getvalue())
+
+
 @pytest.fixture(scope="module")
 def results(request, tmp_path_factory):
-    """case id -> (CompletedProcess, its output path) for the selected cases, run side by side.
-
-    Each case pays a process start (importing JAX, about 2 s of one core); running them together
-    keeps the table's time that of a few cases per core.
-    """
+    """case id -> (CompletedProcess, its output path) for the selected cases (real processes side by side)."""
     d = tmp_path_factory.mktemp("inputs")
     obp = OBP if OBP.is_dir() else None
     _write_inputs(d, obp)
@@ -207,8 +229,10 @@ def results(request, tmp_path_factory):
     todo = [c for c in CASES if c[0] in selected and (obp is not None or not c[4])]
     outs = {c[0]: d / "out" / c[0] for c in todo}
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        futures = {c[0]: pool.submit(_cli, c[1], _argv(c, d, outs[c[0]])) for c in todo}
-    yield {k: (f.result(), outs[k]) for k, f in futures.items()}
+        futures = {c[0]: pool.submit(_cli, c[1], _argv(c, d, outs[c[0]])) for c in todo if c[0] in REAL_PROCESS}
+        done = {c[0]: _in_process(c[1], _argv(c, d, outs[c[0]])) for c in todo if c[0] not in REAL_PROCESS}
+    done.update({k: f.result() for k, f in futures.items()})
+    yield {k: (v, outs[k]) for k, v in done.items()}
     shutil.rmtree(d, ignore_errors=True)
 
 
