@@ -414,6 +414,48 @@ def test_c3d_missing_marker_and_gap(tmp_path, obp_dir):
     _raises(wrong, "implausible segment lengths", "POINT:UNITS says 'mm'")
 
 
+def test_c3d_subject_prefixed_labels_import_and_two_subjects_are_named(tmp_path, obp_dir):
+    """``Name:RSHO`` and ``Skeleton_001_RSHO`` read as RSHO; a file with two subjects' markers names both."""
+    ezc3d = pytest.importorskip("ezc3d")
+    from jaxpitch.capture.readers import _read_c3d
+
+    src_path = obp_dir / "000874_001562_73_211_003_FF_918.c3d"
+    src = ezc3d.c3d(str(src_path))
+    labels = list(src["parameters"]["POINT"]["LABELS"]["value"])
+    plain = _read_c3d(src_path, None)
+
+    def relabelled(name, new_labels):
+        c = ezc3d.c3d(str(src_path))
+        c["parameters"]["POINT"]["LABELS"]["value"] = new_labels
+        out = tmp_path / name
+        c.write(str(out))
+        return out
+
+    for name, prefix in (("colon.c3d", "Pitcher 7:"), ("skeleton.c3d", "Skeleton_001_")):
+        got = _read_c3d(relabelled(name, [prefix + lab for lab in labels]), None)
+        assert got.handedness == plain.handedness and set(got.points) == set(plain.points), name
+        for k, v in plain.points.items():
+            np.testing.assert_array_equal(got.points[k], v, err_msg=f"{name} {k}")
+    two = [("A:" if i % 2 else "B:") + lab for i, lab in enumerate(labels)]
+    _raises(relabelled("two.c3d", two), "2 subjects", "'A'", "'B'")
+
+
+def test_every_obp_c3d_pitch_imports_with_arm_residuals_under_2_cm(obp_dir):
+    """All twelve pitchers' fastballs in ../shared/data/obp (seven right-, four left-handed in c3d/)."""
+    pytest.importorskip("ezc3d")
+    files = sorted((obp_dir / "c3d").glob("*.c3d")) + sorted(obp_dir.glob("*.c3d"))
+    if len(files) < 2:
+        pytest.skip(f"the OBP C3D pitches are not in {obp_dir / 'c3d'}")
+    hands = {}
+    for path in files:
+        motion, rep = capture.load_motion(path, return_fit=True)
+        assert motion.q.shape == (presets.N_SAMPLES, 12), path.name
+        for k in ("shoulder", "elbow", "wrist", "hand"):
+            assert rep.residual_rms[k] < ARM_RMS_TOL, (path.name, k, rep.residual_rms)
+        hands[path.name] = rep.handedness
+    assert sorted(hands.values()).count("left") >= 4, hands  # the left-handers are detected, mirrored and fitted
+
+
 # ---------------------------------------------------------------------------
 # CLI
 # ---------------------------------------------------------------------------

@@ -223,6 +223,50 @@ def _import_ezc3d():
     return ezc3d
 
 
+#: The Plug-in-Gait upper-body markers the C3D reader uses (both sides: the thrower's side is detected).
+USED_MARKERS = tuple(s + n for s in "RL" for n in ("SHO", "ELB", "MELB", "WRA", "WRB", "FIN")) + (
+    "C7", "CLAV", "T10", "STRN", "LASI", "RASI", "LPSI", "RPSI", "SACR")
+#: What may stand between a subject's prefix and a marker name (``Name:RSHO``, ``Skeleton_001_RSHO``).
+_LABEL_SEPARATORS = ":_ -."
+
+
+def _split_label(label: str):
+    """(subject, marker) of a C3D point label: ``Skeleton_001_RSHO`` -> ("Skeleton_001", "RSHO").
+
+    A label that is, or ends in a separator and, one of :data:`USED_MARKERS` (the longest such
+    name) gives its prefix as the subject ("" for none); any other label gives (None, label after
+    the last ':').
+    """
+    lab = label.strip()
+    for name in sorted(USED_MARKERS, key=len, reverse=True):
+        if lab == name:
+            return "", name
+        if len(lab) > len(name) and lab.endswith(name) and lab[-len(name) - 1] in _LABEL_SEPARATORS:
+            return lab[:-len(name)].rstrip(_LABEL_SEPARATORS), name
+    return None, lab.split(":")[-1].strip()
+
+
+def marker_labels(path, labels) -> list:
+    """The C3D point labels without their subject prefix; one subject only.
+
+    Vicon and other writers prefix every label with the subject (``Name:RSHO``) or a skeleton name
+    (``Skeleton_001_RSHO``). A file whose used markers carry two or more prefixes holds several
+    subjects, and which one throws cannot be told: a :class:`CaptureError` names them. So does a
+    marker that appears twice for one subject.
+    """
+    split = [_split_label(str(lab)) for lab in labels]
+    subjects = sorted({s for s, _ in split if s is not None})
+    if len(subjects) > 1:
+        shown = ", ".join(repr(s) if s else "(no prefix)" for s in subjects)
+        raise CaptureError(f"{path}: the markers belong to {len(subjects)} subjects ({shown}); keep one subject's "
+                           "markers in the file (which of them throws cannot be told)")
+    names = [n for _, n in split]
+    twice = sorted({n for (s, n) in split if s is not None and names.count(n) > 1})
+    if twice:
+        raise CaptureError(f"{path}: marker(s) {', '.join(twice)} appear more than once in POINT:LABELS")
+    return names
+
+
 def _marker_getter(path, labels, pts):
     """name -> (N, 3) marker positions; gaps (NaN, or exactly 0,0,0) raise."""
     def get(names):
@@ -347,15 +391,16 @@ def _read_c3d(path: pathlib.Path, handedness):
         raise CaptureError(f"{path}: not a readable C3D file ({e})") from None
     try:
         par = c["parameters"]["POINT"]
-        labels = [lab.split(":")[-1].strip() for lab in par["LABELS"]["value"]]
+        raw_labels = list(par["LABELS"]["value"])
         fs = float(np.asarray(par["RATE"]["value"]).ravel()[0])
     except (KeyError, IndexError, TypeError, ValueError) as e:
         raise CaptureError(f"{path}: no usable POINT parameters ({type(e).__name__} {e}); a C3D marker file "
                            "holds POINT:LABELS and POINT:RATE") from None
     if not (math.isfinite(fs) and fs > 0):
         raise CaptureError(f"{path}: POINT:RATE {fs!r}: expected a positive frame rate in Hz")
-    if not labels:
+    if not raw_labels:
         raise CaptureError(f"{path}: no markers (POINT:LABELS is empty); expected the Plug-in-Gait upper-body markers")
+    labels = marker_labels(path, raw_labels)
     units = (par.get("UNITS", {}).get("value") or ["m"])[0].strip().lower()
     scale = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}.get(units)
     if scale is None:
