@@ -113,9 +113,15 @@ print(json.dumps({k: bool(getattr(c, k)) for k in ("agrees", "gradient_ok", "one
 """
 
 
-@pytest.mark.parametrize("isa", ["SSE4_2", "AVX2"])
-def test_the_verdict_does_not_depend_on_the_cpu(setup, baseball_result, tmp_path, isa):
-    """The same point checked under XLA's ISA capped (other rounding): the same verdicts as in this process."""
+#: XLA instruction-set caps the verdict is recomputed under (each another rounding on a CPU that has more).
+ISA_CAPS = ("SSE4_2", "AVX2")
+
+
+def test_the_verdict_does_not_depend_on_the_cpu(setup, baseball_result, tmp_path):
+    """The same point checked under XLA's ISA capped (other rounding): the same verdicts as in this process.
+
+    One process per cap, run side by side (XLA reads its flags once per process).
+    """
     import json
     import os
     import subprocess
@@ -124,13 +130,17 @@ def test_the_verdict_does_not_depend_on_the_cpu(setup, baseball_result, tmp_path
     arm, m = setup
     r = baseball_result
     np.savez(tmp_path / "opt.npz", q=np.asarray(r.q), weights=np.asarray(r.weights))
+    flags = os.environ.get("XLA_FLAGS", "")
+    procs = {isa: subprocess.Popen([sys.executable, "-c", _ISA_SCRIPT, str(tmp_path / "opt.npz")],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                   env={**os.environ, "XLA_FLAGS": f"{flags} --xla_cpu_max_isa={isa}".strip()})
+             for isa in ISA_CAPS}
     here = check_stationary_jit(arm, Motion(t=m.t, q=r.q), BALLS["baseball"], r.weights, CONFIG.objective)
-    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_max_isa={isa}".strip()}
-    p = subprocess.run([sys.executable, "-c", _ISA_SCRIPT, str(tmp_path / "opt.npz")], capture_output=True,
-                       text=True, env=env, timeout=300)
-    assert p.returncode == 0, p.stderr
-    there = json.loads(p.stdout.strip().splitlines()[-1])
-    assert there == {k: bool(getattr(here, k)) for k in there} == {k: True for k in there}
+    for isa, p in procs.items():
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, (isa, err)
+        there = json.loads(out.strip().splitlines()[-1])
+        assert there == {k: bool(getattr(here, k)) for k in there} == {k: True for k in there}, isa
 
 
 def test_objective_falls_and_constraints_are_met(baseball_result):
