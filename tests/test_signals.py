@@ -8,6 +8,7 @@ the checkpoint of its last finished outer iteration, from which that command goe
 
 import os
 import pathlib
+import re
 import shlex
 import signal
 import socket
@@ -69,28 +70,39 @@ def _one_interrupt_line(err, sig_name, checkpoint):
     return command
 
 
+def _finished(checkpoint, announced):
+    """The checkpoint's outer iterations per ball, checked: each ball's is a finished one, none before ``announced``.
+
+    The devices' queue lets a ball run ahead of another (and a signal may land just after an iteration
+    was saved), so a ball may be one iteration further; the resume line must say what the file holds.
+    """
+    with np.load(checkpoint) as f:
+        k = f["k"].tolist()
+    assert all(announced <= v <= announced + 1 for v in k), (k, announced)
+    lo, hi = min(k), max(k)
+    return f"{lo}-{hi} outer iterations done" if lo != hi else f"{hi} outer iteration(s) done"
+
+
 def test_sigint_then_sigterm_then_resume_to_the_end(tmp_path):
     out = tmp_path / "run"
     checkpoint = out / "checkpoint.npz"
     first = [sys.executable, "-m", "experiments.sweep_balls", *SWEEP_ARGS, "--out", str(out)]
-    # Ctrl-C inside outer iteration 2: the checkpoint stays that of outer iteration 1
+    # Ctrl-C inside outer iteration 2: the checkpoint holds outer iteration 1 (a ball may have run ahead)
     rc, stdout, err, latency = _interrupt(first, signal.SIGINT, on="outer 1/3")
     assert rc == 130 and latency < LATENCY_S, (rc, latency, err)
     resume = _one_interrupt_line(err, "SIGINT", checkpoint)
-    with np.load(checkpoint) as f:
-        assert f["k"].tolist() == [1, 1]
-    assert "outer 2/3" not in stdout
-    # the printed command resumes; SIGTERM inside its outer iteration 3 keeps outer iteration 2
-    rc, stdout, err, latency = _interrupt(resume, signal.SIGTERM, on="outer 2/3")
+    said = _finished(checkpoint, 1)
+    # the printed command resumes; SIGTERM inside its next outer iteration keeps the one it announced
+    rc, stdout, err, latency = _interrupt(resume, signal.SIGTERM, on="outer ")  # the resumed run's first iteration
     assert rc == 143 and latency < LATENCY_S, (rc, latency, err)
-    assert "resuming from" in stdout and "1 outer iteration(s) done" in stdout
+    assert "resuming from" in stdout and said in stdout, stdout
     assert _one_interrupt_line(err, "SIGTERM", checkpoint) == resume  # --resume given once, not twice
-    with np.load(checkpoint) as f:
-        assert f["k"].tolist() == [2, 2]
+    announced = int(re.findall(r"outer (\d+)/3", stdout)[-1])
+    said = _finished(checkpoint, announced)
     # the same command again goes on to the end: outputs written, exit 3 (no ball converges in 100 iterations)
     done = subprocess.run(resume, cwd=ROOT, capture_output=True, text=True, env=_env(), timeout=300)
     assert done.returncode in (0, 3), done.stderr[-3000:]
-    assert "resuming from" in done.stdout and "2 outer iteration(s) done" in done.stdout, done.stdout
+    assert "resuming from" in done.stdout and said in done.stdout, done.stdout
     assert (out / "table3.csv").exists() and not [p for p in out.iterdir() if ".tmp" in p.name]
     assert "Traceback" not in done.stderr
 
