@@ -12,6 +12,7 @@ import dataclasses
 import math
 import subprocess
 import sys
+import warnings
 
 import jax.numpy as jnp
 import numpy as np
@@ -438,6 +439,23 @@ def test_c3d_subject_prefixed_labels_import_and_two_subjects_are_named(tmp_path,
             np.testing.assert_array_equal(got.points[k], v, err_msg=f"{name} {k}")
     two = [("A:" if i % 2 else "B:") + lab for i, lab in enumerate(labels)]
     _raises(relabelled("two.c3d", two), "2 subjects", "'A'", "'B'")
+
+
+def test_a_trunk_that_hops_between_branches_is_named(obp_dir):
+    """A fit whose trunk turns faster than any of OBP's 411 fastballs warns with the file and the frames.
+
+    OBP 3035_1: the trunk steps 88 deg between two samples (a branch hop); 1562_1 stays continuous.
+    """
+    pytest.importorskip("ezc3d")
+    hopping = obp_dir / "c3d" / "001539_003035_69_204_002_FF_869.c3d"
+    if not hopping.exists():
+        pytest.skip(f"{hopping} not found")
+    with pytest.warns(capture.CaptureWarning, match=r"001539_003035.*trunk rotation rate up to \d+ deg/s at frames "
+                                                    r"[\d, -]+ of the window.*above 2074 deg/s"):
+        capture.load_motion(hopping)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", capture.CaptureWarning)
+        capture.load_motion(obp_dir / "000874_001562_73_211_003_FF_918.c3d")
 
 
 def test_every_obp_c3d_pitch_imports_with_arm_residuals_under_2_cm(obp_dir):

@@ -37,6 +37,10 @@ FACING_WEIGHT = 1.0
 #: The hinge acts once the cosine between the trunk's glove-side axis and the direction to
 #: the captured glove shoulder falls below this.
 FACING_MIN_COS = 0.2
+#: Peak trunk rotation rate above which a fit is flagged [deg/s]: 1.5 x the fastest of OBP's 411
+#: fastballs (poi_metrics.csv max_torso_rotational_velo: 848-1383 deg/s, median 1050), the margin for
+#: the rigid two-rotation trunk standing in for the thorax.
+TRUNK_RATE_LIMIT_DEG_S = 1.5 * 1383.0
 #: Weight of the joint-limit hinges of the fit [m/rad] on theta5-8 (shoulder and elbow),
 #: acting RANGE_WARNING_DEG outside presets.JOINT_RANGES_DEG: 0.1 rad beyond costs 1 cm.
 LIMIT_WEIGHT = 0.1

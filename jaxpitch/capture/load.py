@@ -17,7 +17,8 @@ import numpy as np
 from jaxpitch import kinematics, presets
 from jaxpitch.capture.common import (
     CaptureError, CaptureWarning, DEFAULT_FILTER_HZ, DEFAULT_PRONATION, FitReport, JOINT_CENTRES,
-    OBP_COLUMNS, PAPER_WINDOW, PLAUSIBLE_STATURE, RANGE_WARNING_DEG, RESIDUAL_WARNING, _REVOLUTE,
+    OBP_COLUMNS, PAPER_WINDOW, PLAUSIBLE_STATURE, RANGE_WARNING_DEG, RESIDUAL_WARNING, TRUNK_RATE_LIMIT_DEG_S,
+    _REVOLUTE,
 )
 from jaxpitch.capture.filters import _ranges, lowpass, release_by_rule
 from jaxpitch.capture.fit import _frames_rh, fit_joint_centres, model_points
@@ -377,6 +378,13 @@ def _check_fit(path, where, arm, hand_point, q, meas, t, facing):
                           f"+-{RANGE_WARNING_DEG:g}) at frames {_ranges(out)} of the window (0-based; "
                           f"{deg[:, j].min():.0f} to {deg[:, j].max():.0f} deg): not an anatomical fit",
                           CaptureWarning, stacklevel=4)
+    rates = np.abs(np.gradient(np.degrees(np.asarray(q)[:, 3:5]), np.asarray(t), axis=0))  # theta3, theta4
+    fast = np.nonzero(rates.max(axis=1) > TRUNK_RATE_LIMIT_DEG_S)[0]
+    if fast.size:
+        warnings.warn(f"{path}{where}: fitted trunk rotation rate up to {rates.max():.0f} deg/s at frames "
+                      f"{_ranges(fast)} of the window (0-based), above {TRUNK_RATE_LIMIT_DEG_S:.0f} deg/s (1.5 x the "
+                      "fastest torso rotation of OBP's 411 fastballs): the fit hops between trunk branches there, "
+                      "and the trunk's rates and the arm's kinetics are not a pitcher's", CaptureWarning, stacklevel=4)
     if facing is not None:  # the trunk's left (+y) axis should point to the glove side
         ys = np.asarray(jax.vmap(lambda qq: _frames_rh(arm, qq)[0][4][:, 1])(jnp.asarray(q)))
         to_glove = facing - meas[:, 1]
