@@ -147,11 +147,16 @@ STUCK_JOB = """
 import sys, jax, jax.numpy as jnp
 from jaxpitch.jobs import cli
 
-def run(_args):
-    loop = jax.jit(lambda x: jax.lax.fori_loop(0, 2_000_000_000, lambda i, x: x * 1.0000001 + 1e-9, x))
-    x = jnp.ones(())
-    step = loop.lower(x).compile()
+def said(x):  # from inside the compiled call: the main thread is in it when the test reads the line
     print("computing", flush=True)
+
+def body(x):
+    jax.debug.callback(said, x)
+    return jax.lax.fori_loop(0, 2_000_000_000, lambda i, y: y * 1.0000001 + 1e-9, x)
+
+def run(_args):
+    x = jnp.ones(())
+    step = jax.jit(body).lower(x).compile()
     return int(step(x) > 0)
 
 def main():
@@ -169,6 +174,7 @@ def test_a_job_stuck_in_a_compiled_call_still_ends_in_time_and_a_second_signal_a
     try:
         for p in procs:
             assert p.stdout.readline().strip() == "computing", p.stderr.read()[-2000:]
+        time.sleep(0.3)  # the printing callback has returned: the main thread is in the compiled loop
         sent = time.monotonic()
         for p in procs:
             p.send_signal(signal.SIGINT)
@@ -192,6 +198,46 @@ def test_a_job_stuck_in_a_compiled_call_still_ends_in_time_and_a_second_signal_a
                 p.wait()
     # the first ends at the watcher's deadline, the second at once after the second signal
     assert cli.INTERRUPT_DEADLINE_S - 0.1 < ended[0] < LATENCY_S and ended[1] < 1.0, ended
+
+
+#: A job whose compiled call runs Python host callbacks (as the inner BFGS progress lines do): a signal
+#: the handler takes inside one reaches run_guarded as JAX's runtime error, and must still be an interrupt.
+CALLBACK_JOB = """
+import sys, time, jax, jax.numpy as jnp
+from jaxpitch.jobs import cli
+
+def tick(i):
+    if int(i) == 0:
+        print("computing", flush=True)
+    time.sleep(0.02)
+
+def body(x):
+    return jax.lax.fori_loop(0, 5000, lambda i, y: (jax.debug.callback(tick, i, ordered=True), y + 1.0)[1], x)
+
+def run(_args):
+    return int(jax.jit(body)(jnp.zeros(())) > 0)
+
+sys.exit(cli.run_guarded("ticking", run, None))
+"""
+
+
+def test_a_signal_taken_inside_a_host_callback_is_an_interrupt(tmp_path):
+    job = tmp_path / "ticking.py"
+    job.write_text(CALLBACK_JOB)
+    p = subprocess.Popen([sys.executable, str(job)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=_env())
+    try:
+        assert p.stdout.readline().strip() == "computing", p.stderr.read()[-2000:]
+        time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    lines = err.strip().splitlines()
+    assert p.returncode == 143 and len(lines) == 1 and "Traceback" not in err, err[-3000:]
+    assert lines[0].startswith("ticking: interrupted by SIGTERM: nothing to resume"), lines
 
 
 def _closed_port() -> int:

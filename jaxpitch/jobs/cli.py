@@ -198,6 +198,17 @@ def exit_status_of(signum: int) -> int:
     return 128 + int(signum)
 
 
+#: JAX's loggers that report an exception raised inside a host callback (with its traceback).
+_CALLBACK_LOGGERS = ("jax._src.debugging", "jax._src.callback")
+
+
+class _NoInterruptTracebacks(logging.Filter):
+    """Drop JAX's 'callback failed' records whose exception is an interrupt (run_guarded reports it in one line)."""
+
+    def filter(self, record):
+        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+
 class JobInterrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM during a job; a KeyboardInterrupt, so no ``except Exception`` swallows it."""
 
@@ -318,6 +329,9 @@ class _InterruptGuard:
         self.active = threading.current_thread() is threading.main_thread()
         self.lock = threading.Lock()
         self.written = False
+        #: The signal the handler took, if any: it may have been raised inside a host callback of a
+        #: compiled call (the inner BFGS progress lines), where JAX turns it into its own runtime error.
+        self.received = None
 
     def __enter__(self):
         if not self.active:
@@ -354,6 +368,7 @@ class _InterruptGuard:
     def _handler(self, signum, frame):
         for s in INTERRUPT_SIGNALS:  # a second signal: the default action, the process ends at once
             signal.signal(s, signal.SIG_DFL)
+        self.received = signum
         raise JobInterrupted(signum)
 
     def report(self, signum: int, *, direct: bool = False) -> int:
@@ -423,8 +438,17 @@ def run_guarded(name: str, run, args, *, indent: dict | None = None) -> int:
     one_line_warnings(name)
     with job_logging(name, level_of(args), indent), _InterruptGuard(name) as guard, contextlib.ExitStack() as held:
         _held = held
+        quiet = _NoInterruptTracebacks()
+        for logger_name in _CALLBACK_LOGGERS:
+            held.callback(logging.getLogger(logger_name).removeFilter, quiet)
+            logging.getLogger(logger_name).addFilter(quiet)
         try:
-            return run(args)
+            try:
+                return run(args)
+            except Exception as e:  # noqa: BLE001 - re-raised unless it is an interrupt in disguise
+                if guard.received is None:
+                    raise
+                raise JobInterrupted(guard.received) from e
         except KeyboardInterrupt as e:  # JobInterrupted, or raised without the guard's handler (off the main thread)
             status = guard.report(getattr(e, "signum", signal.SIGINT))
             if _ends_the_process(sys._getframe(1)):
