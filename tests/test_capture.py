@@ -21,7 +21,7 @@ import pytest
 from jaxpitch import capture, presets
 from jaxpitch.kinematics import forward_kinematics
 from jaxpitch.model import default_arm, scale_arm
-from jaxpitch.motion import Motion
+from jaxpitch.motion import Motion, derivatives
 
 #: Joint-centre positions recovered from exact synthetic data [m].
 POSITION_TOL = 1e-6
@@ -34,6 +34,8 @@ ARM_RMS_TOL = 0.02
 #: Real captures: largest RMS hip residual [m]; the rigid trunk cannot follow the real
 #: one (lead hip -> shoulder 0.55-0.72 m in 1031_2), see capture.DEFAULT_WEIGHTS.
 HIP_RMS_TOL = 0.06
+#: Peak elbow extension velocity of an imported OBP pitch against OBP's own value for it (goal: within 10 %).
+ELBOW_EXTENSION_RTOL = 0.10
 #: Release by the paper's rule vs the file's BR_time [s].
 RELEASE_TOL = 0.020
 #: [deg] max external rotation of a pitch and of its mirror image fitted as left-handed
@@ -464,14 +466,24 @@ def test_every_obp_c3d_pitch_imports_with_arm_residuals_under_2_cm(obp_dir):
     files = sorted((obp_dir / "c3d").glob("*.c3d")) + sorted(obp_dir.glob("*.c3d"))
     if len(files) < 2:
         pytest.skip(f"the OBP C3D pitches are not in {obp_dir / 'c3d'}")
-    hands = {}
+    with open(obp_dir / "poi_metrics.csv", newline="") as f:
+        lab = {r["session_pitch"]: r for r in csv.DictReader(f)}
+    hands, ratios = {}, {}
     for path in files:
         motion, rep = capture.load_motion(path, return_fit=True)
         assert motion.q.shape == (presets.N_SAMPLES, 12), path.name
         for k in ("shoulder", "elbow", "wrist", "hand"):
             assert rep.residual_rms[k] < ARM_RMS_TOL, (path.name, k, rep.residual_rms)
         hands[path.name] = rep.handedness
+        # like with like: OBP's peak elbow extension velocity of this pitch (its session_pitch is <session>_1,
+        # ../shared/data/obp/README.md) against the fit's peak -d theta8/dt up to the release
+        t = np.asarray(motion.t)
+        qd, _ = derivatives(np.asarray(motion.q), float(t[1] - t[0]))
+        upto = t <= rep.release_time - rep.window_start + 1e-9
+        ours = float(np.max(-np.degrees(qd[upto, 8])))
+        ratios[path.name] = ours / float(lab[f"{int(path.name.split('_')[1])}_1"]["max_elbow_extension_velo"])
     assert sorted(hands.values()).count("left") >= 4, hands  # the left-handers are detected, mirrored and fitted
+    assert all(abs(r - 1.0) <= ELBOW_EXTENSION_RTOL for r in ratios.values()), ratios
 
 
 # ---------------------------------------------------------------------------
