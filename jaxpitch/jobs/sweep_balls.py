@@ -18,7 +18,6 @@ settings skips most of the compilation.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import glob
 import logging
 import os
@@ -36,8 +35,8 @@ from jaxpitch.jobs.compile_flags import prefer_fast_compile  # noqa: E402
 prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, job_logger, progress_every_of, run_guarded,
-    set_resume_hint, setup_parallel,
+    ArgumentParser, add_logging_options, add_parallel_options, hold_output, job_logger, progress_every_of,
+    run_guarded, set_resume_hint, setup_parallel,
 )
 from jaxpitch import bfgs, presets  # noqa: E402
 from jaxpitch.plotting import ANIMATION_MAX_FRAMES, ANIMATION_MODES, figure_formats  # noqa: E402
@@ -271,60 +270,58 @@ def _run(args) -> int:
     allow_unconverged = args.allow_unconverged or args.quick
     out = os.path.abspath(args.out)
     set_resume_hint(os.path.join(out, CHECKPOINT))  # an interrupt's line names it and the command that resumes
-    from jaxpitch.files import output_lock, remove_stale_temporaries
-
-    # one run per folder: a second job on this --out would delete or interleave this one's files
-    lock = output_lock(out, f"sweep_balls --out {args.out}") if par.is_main else contextlib.nullcontext()
     os.makedirs(out, exist_ok=True)
-    with lock:
-        stale = remove_stale_temporaries(out) if par.is_main else []
-        if stale:
-            log.info(f"  removed {len(stale)} temporary file(s) an interrupted run left in {out}")
-        log.info(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
-        log.info(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations per inner loop, "
-              f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
-              f"and motion change < {config.outer_tol:g} rad; output {out}")
-        if par.devices is not None or par.processes > 1:
-            how = "queued to" if par.processes == 1 else "sharded over"
-            log.info(f"  balls {how} {par.describe()}")
-        log.debug(f"  {config}; compile cache: {'off' if args.no_compile_cache else args.compile_cache}")
-        res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
-                        progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
-        t_opt = time.perf_counter() - t_start
-        log.info(f"  optimised in {t_opt:.1f} s")
-        if not par.is_main:  # the results are gathered on process 0, which writes every output
-            log.info(f"  process {par.process} of {par.processes}: done; process 0 writes the outputs")
-            return 0
-        report_log = logging.getLogger("jaxpitch.report").info
-        used = devices_used(len(balls), args.batch, par.devices)
-        kind = jax.local_devices()[0].platform
-        where = par.describe() if par.processes > 1 else f"{used} {kind} device{'s' if used > 1 else ''}"
-        rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
-                             progress=report_log, sensitivity=not args.no_sensitivity, platform=where)
-        for n, f in rep.flags.items():
-            log.warning(f"{n}: " + "; ".join(f) + " (outside physical ranges)")
-        frames = QUICK_ANIMATION_FRAMES if args.quick else ANIMATION_MAX_FRAMES
-        files = report.write_all(rep, out, animation=animation, formats=formats, c3d=args.c3d,
-                                 progress=report_log, animation_frames=frames)
-        _, md_text = report.table3_files(rep.names, rep.rows)
-        names, solver, unconverged = rep.names, rep.solver, rep.unconverged
+    hold_output(out)  # one run per folder until the job ends (process 0; the others never write it)
+    from jaxpitch.files import remove_stale_temporaries
 
-        log.info("")
-        log.info(md_text)
-        log.info("grouping (ours vs paper):")
-        for r in rep.comparison:
-            log.info(f"  {r['ball']:18s} {r['ours']:9s} paper {str(r['paper'] or '-'):9s} "
-                     f"{'agree' if r['agree'] else 'DIFFER'}")
-        log.info(f"\nwrote {len(files)} files to {out} in {time.perf_counter() - t_start:.1f} s")
-        if unconverged:
-            msg = (f"{len(unconverged)} of {len(names)} balls did not converge: "
-                   + ", ".join(f"{n} ({solver[n]['status']})" for n in unconverged))
-            if allow_unconverged:
-                log.warning(msg)
-            else:
-                log.error(f"{msg} (outputs written; --allow-unconverged to accept)")
-                return EXIT_UNCONVERGED
+    stale = remove_stale_temporaries(out) if par.is_main else []
+    if stale:
+        log.info(f"  removed {len(stale)} temporary file(s) an interrupted run left in {out}")
+    log.info(f"sweep_balls: {len(balls)} balls ({', '.join(balls)}), initial motion: {source}")
+    log.info(f"  {mode['n_basis']} B-splines per joint, <= {mode['max_iter']} BFGS iterations per inner loop, "
+          f"<= {mode['max_outer']} outer iterations; converged = relative gradient < {REL_GRAD_TOL:g} /rad "
+          f"and motion change < {config.outer_tol:g} rad; output {out}")
+    if par.devices is not None or par.processes > 1:
+        how = "queued to" if par.processes == 1 else "sharded over"
+        log.info(f"  balls {how} {par.describe()}")
+    log.debug(f"  {config}; compile cache: {'off' if args.no_compile_cache else args.compile_cache}")
+    res = run_sweep(arm, motion, balls, config, out_dir=out, resume=args.resume, batch=args.batch,
+                    progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
+    t_opt = time.perf_counter() - t_start
+    log.info(f"  optimised in {t_opt:.1f} s")
+    if not par.is_main:  # the results are gathered on process 0, which writes every output
+        log.info(f"  process {par.process} of {par.processes}: done; process 0 writes the outputs")
         return 0
+    report_log = logging.getLogger("jaxpitch.report").info
+    used = devices_used(len(balls), args.batch, par.devices)
+    kind = jax.local_devices()[0].platform
+    where = par.describe() if par.processes > 1 else f"{used} {kind} device{'s' if used > 1 else ''}"
+    rep = report.analyse(arm, motion, balls, res, config, source=source, settings=mode, optimisation_seconds=t_opt,
+                         progress=report_log, sensitivity=not args.no_sensitivity, platform=where)
+    for n, f in rep.flags.items():
+        log.warning(f"{n}: " + "; ".join(f) + " (outside physical ranges)")
+    frames = QUICK_ANIMATION_FRAMES if args.quick else ANIMATION_MAX_FRAMES
+    files = report.write_all(rep, out, animation=animation, formats=formats, c3d=args.c3d,
+                             progress=report_log, animation_frames=frames)
+    _, md_text = report.table3_files(rep.names, rep.rows)
+    names, solver, unconverged = rep.names, rep.solver, rep.unconverged
+
+    log.info("")
+    log.info(md_text)
+    log.info("grouping (ours vs paper):")
+    for r in rep.comparison:
+        log.info(f"  {r['ball']:18s} {r['ours']:9s} paper {str(r['paper'] or '-'):9s} "
+                 f"{'agree' if r['agree'] else 'DIFFER'}")
+    log.info(f"\nwrote {len(files)} files to {out} in {time.perf_counter() - t_start:.1f} s")
+    if unconverged:
+        msg = (f"{len(unconverged)} of {len(names)} balls did not converge: "
+               + ", ".join(f"{n} ({solver[n]['status']})" for n in unconverged))
+        if allow_unconverged:
+            log.warning(msg)
+        else:
+            log.error(f"{msg} (outputs written; --allow-unconverged to accept)")
+            return EXIT_UNCONVERGED
+    return 0
 
 
 if __name__ == "__main__":
