@@ -41,10 +41,10 @@ import numpy as np  # noqa: E402
 
 from jaxpitch import presets  # noqa: E402
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, hold_output, job_logger, progress_every_of,
-    run_guarded, setup_parallel,
+    ArgumentParser, add_logging_options, add_parallel_options, check_out_folder, hold_output, job_logger,
+    progress_every_of, run_guarded, setup_parallel,
 )
-from jaxpitch.jobs.robustness import CAPTURE_FILE, check_out_folder  # noqa: E402
+from jaxpitch.jobs.robustness import CAPTURE_FILE  # noqa: E402
 from jaxpitch.jobs.sweep_balls import (  # noqa: E402
     EXIT_UNCONVERGED, FULL, add_budget_options, add_compile_cache_options, budget_of, config_of, setup_compile_cache,
 )

@@ -257,6 +257,23 @@ def hold_output(folder, option: str = "--out") -> None:
         lock.__enter__()
 
 
+def check_out_folder(path, option: str = "--out") -> None:
+    """Raise ValueError naming ``option`` when ``path`` cannot be (or become) a writable folder.
+
+    Checked before any work, so a file in the way or a read-only place fails in one line at once
+    instead of after the computation. Used by the jobs that write a folder (and, for a file's
+    folder, by ``reconstruct``).
+    """
+    here = os.path.abspath(path)
+    while not os.path.exists(here) and os.path.dirname(here) != here:
+        here = os.path.dirname(here)
+    if not os.path.isdir(here):
+        where = "" if here == os.path.abspath(path) else f"{here} "
+        raise ValueError(f"{option} {path}: {where}is a file, not a folder")
+    if not os.access(here, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: {here} is not writable")
+
+
 def set_resume_hint(checkpoints, flag: str | None = "--resume") -> None:
     """Register where this job keeps its checkpoints, so an interrupt's line names them and the command to resume.
 

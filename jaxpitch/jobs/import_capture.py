@@ -29,7 +29,7 @@ from jaxpitch.jobs.compile_flags import prefer_fast_compile  # noqa: E402
 prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, hold_output, job_logger, run_guarded,
+    ArgumentParser, add_logging_options, check_out_folder, hold_output, job_logger, run_guarded,
 )
 
 #: The job's lines (--quiet: none; jaxpitch.jobs.cli).
@@ -118,7 +118,6 @@ def plot_fit(report, path: pathlib.Path) -> None:
 
 def run(args) -> int:
     from jaxpitch import capture  # noqa: PLC0415
-    from jaxpitch.jobs.robustness import check_out_folder  # noqa: PLC0415
 
     check_out_folder(args.out)  # a file or a read-only folder in the way, named (mkdir says '[Errno 17] File exists')
     filter_hz = None if args.no_filter else ("auto" if args.filter_hz is None else args.filter_hz)

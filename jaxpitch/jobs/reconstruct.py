@@ -39,7 +39,9 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 import numpy as np  # noqa: E402
 
-from jaxpitch.jobs.cli import ArgumentParser, add_logging_options, job_logger, run_guarded  # noqa: E402
+from jaxpitch.jobs.cli import (  # noqa: E402
+    ArgumentParser, add_logging_options, check_out_folder, job_logger, run_guarded,
+)
 
 #: The job's lines (--quiet: none; jaxpitch.jobs.cli).
 log = job_logger("reconstruct")
@@ -178,8 +180,6 @@ def read_points(path, cameras) -> tuple:
 
 def _check_out(args) -> None:
     """Refuse an --out that is a folder, sits in an unwritable place, or would overwrite an input."""
-    from jaxpitch.jobs.robustness import check_out_folder
-
     if os.path.isdir(args.out):
         raise ValueError(f"--out {args.out}: is a folder; expected the landmarks CSV file to write")
     check_out_folder(os.path.dirname(os.path.abspath(args.out)), "--out")

@@ -39,8 +39,8 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, hold_output, job_logger, progress_every_of,
-    run_guarded, setup_parallel,
+    ArgumentParser, add_logging_options, add_parallel_options, check_out_folder, hold_output, job_logger,
+    progress_every_of, run_guarded, setup_parallel,
 )
 from jaxpitch.jobs.sweep_balls import FULL, config_of  # noqa: E402
 from jaxpitch import presets  # noqa: E402
@@ -85,23 +85,6 @@ def parse_args(argv=None):
     add_logging_options(p, progress_every=True)
     add_parallel_options(p)
     return p.parse_args(argv)
-
-
-def check_out_folder(path, option: str = "--out") -> None:
-    """Raise ValueError naming ``option`` when ``path`` cannot be (or become) a writable folder.
-
-    Checked before any work, so a file in the way or a read-only place fails in one line at once
-    instead of after the computation. Used by the jobs that write a folder (and, for a file's
-    folder, by ``reconstruct``).
-    """
-    here = os.path.abspath(path)
-    while not os.path.exists(here) and os.path.dirname(here) != here:
-        here = os.path.dirname(here)
-    if not os.path.isdir(here):
-        where = "" if here == os.path.abspath(path) else f"{here} "
-        raise ValueError(f"{option} {path}: {where}is a file, not a folder")
-    if not os.access(here, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {path}: {here} is not writable")
 
 
 def _names(text, known, what):
