@@ -468,16 +468,16 @@ def verify_gradient(e, y0, key, *, n_random: int = 2, step: float = FD_STEP,
     def unit(v):
         return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
 
-    y1 = y0 + AWAY_STEP * unit(jax.random.normal(k_away, (n,), y0.dtype))
-    values, grads = jax.vmap(jax.value_and_grad(e))(jnp.stack([y0, y1]))  # one trace of the gradient
+    points = jnp.stack([y0, y0 + AWAY_STEP * unit(jax.random.normal(k_away, (n,), y0.dtype))])  # here, away
+    values, grads = jax.vmap(jax.value_and_grad(e))(points)  # one trace of the gradient
     dirs = jnp.stack([unit(jnp.concatenate([unit(g)[None], jax.random.normal(k, (n_random, n), y0.dtype)]))
                       for g, k in zip(grads, (k_dirs, k_away_dirs))])  # (2 points, n_dir, n)
     hs = step * jnp.asarray(_FD_OFFSETS, y0.dtype)
     signs = jnp.asarray([1.0, -1.0], y0.dtype)
-    fd_points = (jnp.stack([y0, y1])[:, None, None, None, :]
+    fd_points = (points[:, None, None, None, :]
                  + signs[None, None, :, None, None] * hs[None, None, None, :, None] * dirs[:, :, None, None, :])
     ks = NOISE_STEP * jnp.asarray(_NOISE_OFFSETS, y0.dtype)
-    noise_points = jnp.stack([y0, y1])[:, None, None, :] + ks[None, None, :, None] * dirs[:, 1:, None, :]
+    noise_points = points[:, None, None, :] + ks[None, None, :, None] * dirs[:, 1:, None, :]
     flat = jnp.concatenate([fd_points.reshape(-1, n), noise_points.reshape(-1, n)])
     evaluated = jax.lax.map(e, flat)
     n_fd = fd_points.size // n
