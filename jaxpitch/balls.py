@@ -74,6 +74,7 @@ keeps the tuples of names and shapes on the batch it builds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Iterable, Mapping
 
@@ -220,7 +221,7 @@ def revolution_integrals(
         (volume [m^3], I_axis / rho [m^5], I_perp / rho [m^5]): multiply the
         moments by the density [kg/m^3] to get kg m^2.
     """
-    u, w = np.polynomial.legendre.leggauss(int(n_nodes))
+    u, w = _gauss_legendre(int(n_nodes))
     s = half_length * u
     ws = half_length * w
     r2 = np.clip(np.asarray(radius_squared(s), dtype=np.float64), 0.0, None)
@@ -228,6 +229,19 @@ def revolution_integrals(
     i_axis = float(np.sum(ws * math.pi * r2**2 / 2.0))
     i_perp = float(np.sum(ws * math.pi * r2 * (r2 / 4.0 + s**2)))
     return volume, i_axis, i_perp
+
+
+@functools.lru_cache(maxsize=8)
+def _gauss_legendre(n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """``numpy.polynomial.legendre.leggauss(n_nodes)``, computed once per node count (read-only arrays).
+
+    Its eigenvalue problem costs ~5-20 ms for 128 nodes, and the football's profile fit
+    (:func:`fit_profile_exponent`, at import) evaluates :func:`revolution_integrals` ~110 times:
+    0.5-2.5 s of every process that imports jaxpitch, for the same nodes each time.
+    """
+    u, w = np.polynomial.legendre.leggauss(n_nodes)
+    u.flags.writeable = w.flags.writeable = False
+    return u, w
 
 
 def _radius_squared(shape: str, radius: float, half_length: float, exponent: float) -> Callable:
