@@ -58,6 +58,13 @@ of the acceleration phase" reading fires for every ball on a brief crossing
 30-50 ms before release, so it is kept only as a diagnostic
 (:func:`ball_faster_intervals`).
 
+``rule="sign"`` (the paper's own criterion, Discussion: "the coincidence
+between the sign on the value in the bottom line in Table 3 and the above
+classification"): the sign of the bottom row alone, negative -> I, positive ->
+II (with ``dt <= 0`` the sign of ``v_ball,release - v_hand,max``, as below);
+"boundary" only when no sign can be formed. The paper's softball, its boundary
+ball, has a sign in both readings, so this rule cannot give it "boundary".
+
 ``rule="rate"`` (for comparison, and for the paper's own rows, which have no
 margins): two criteria per ball,
 
@@ -88,19 +95,22 @@ from __future__ import annotations
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxpitch import presets
 from jaxpitch.kinematics import point_kinematics
+from jaxpitch.model import ARM
 from jaxpitch.motion import Motion, derivatives
 from jaxpitch.release import release_index
 
 __all__ = [
     "BOUNDARY_TOL", "MARGIN_TOL", "MARGIN_WINDOW", "OVERTAKING_SPEED_TOL", "PAPER_GROUPS", "PAPER_OVERTAKING",
     "PAPER_TABLE3", "PAPER_TABLE3_COLUMNS", "PAPER_TABLE3_R1", "PAPER_TABLE3_R2", "PAPER_TABLE3_SHIFTED",
-    "POINTS", "RULES", "TABLE3_KEYS", "TIME_TOL",
-    "acceleration_phase", "ball_faster_intervals", "check_events", "compare_groups", "group_balls",
-    "group_balls_explained", "kinematic_series", "overtaking", "pitch_events", "release_margins",
+    "POINTS", "RULES", "TABLE3_KEYS", "TABLE3_MERIT_COLUMNS", "TABLE3_MERIT_TOL", "TIME_TOL",
+    "acceleration_phase", "ball_faster_intervals", "branch_distances", "branch_labels", "check_events",
+    "compare_groups", "group_agreement", "group_balls", "group_balls_explained", "kinematic_series",
+    "motion_distance", "overtaking", "pitch_events", "release_margins", "table3_errors", "table3_merit",
     "table3_row", "table3_text",
 ]
 
@@ -127,7 +137,7 @@ MARGIN_WINDOW = 0.0087
 #: (docs/model.md, "Grouping"), so a smaller margin is not a measured sign.
 MARGIN_TOL = 0.25
 #: The grouping rules of :func:`group_balls` (module docstring).
-RULES = ("margin", "rate")
+RULES = ("margin", "rate", "sign")
 
 #: Row keys of :func:`table3_row` that correspond to the rows of Table 3.
 TABLE3_KEYS = (
@@ -513,6 +523,13 @@ def _margin_label(name, row, margin_tol):
     return ("II", reason + " -> ball faster -> II") if m > 0 else ("I", reason + " -> hand faster -> I")
 
 
+def _sign_label(row):
+    value, source = _sign_value(row)
+    if not math.isfinite(value) or value == 0.0:
+        return "boundary", f"no sign: {source} is {value}"
+    return ("II", f"{source} {value:+.4g} -> II") if value > 0 else ("I", f"{source} {value:+.4g} -> I")
+
+
 def _rate_label(row, scale, boundary_tol):
     value, source = _sign_value(row)
     if not math.isfinite(value) or value == 0.0:
@@ -547,6 +564,8 @@ def group_balls_explained(rows: dict, boundary_tol: float = BOUNDARY_TOL, rule: 
         raise ValueError(f"margin_tol: expected >= 0 m/s, got {margin_tol}")
     if rule == "margin":
         return {name: _margin_label(name, row, margin_tol) for name, row in rows.items()}
+    if rule == "sign":
+        return {name: _sign_label(row) for name, row in rows.items()}
     rates = [abs(float(r["hand_ball_rate"])) for r in rows.values()
              if r.get("hand_ball_rate") is not None and math.isfinite(float(r["hand_ball_rate"]))]
     scale = float(np.median(rates)) if rates else math.nan
@@ -560,7 +579,9 @@ def group_balls(rows: dict, boundary_tol: float = BOUNDARY_TOL, rule: str = "mar
     Rules (module docstring): ``"margin"`` (default): the sign of
     v_ball - v_hand_end at release (> 0 -> II), "boundary" when its magnitude
     is <= ``margin_tol`` [m/s] (the margin's range over MARGIN_WINDOW before
-    release is reported in the reason). ``"rate"``: the sign of Table 3's bottom row and, where a row has
+    release is reported in the reason). ``"sign"``: the paper's own criterion,
+    the sign of Table 3's bottom row alone (> 0 -> II), "boundary" only when no
+    sign exists. ``"rate"``: the sign of Table 3's bottom row and, where a row has
     ``overtaking``, the acceleration-phase overtaking (True -> II); "boundary"
     when the two disagree, when |rate| < ``boundary_tol`` x median |rate| over
     all rows, or when no sign exists.
@@ -592,6 +613,163 @@ def compare_groups(ours: dict, paper: dict = PAPER_GROUPS) -> list:
     names = list(dict.fromkeys(names))
     return [{"ball": n, "ours": ours.get(n), "paper": paper.get(n),
              "agree": ours.get(n) is not None and ours.get(n) == paper.get(n)} for n in names]
+
+
+def group_agreement(ours: dict, paper: dict = PAPER_GROUPS) -> tuple[int, int]:
+    """How many of ``ours``' labels agree with the paper's: (agreeing, compared).
+
+    Compared are the balls labelled in both (a custom ball, without a paper group, is not counted).
+    """
+    both = [n for n in ours if paper.get(n) is not None and ours[n] is not None]
+    return sum(1 for n in both if ours[n] == paper[n]), len(both)
+
+
+# --------------------------------------------------------------------------
+# Table 3 against the paper, as a figure of merit
+# --------------------------------------------------------------------------
+#: Columns of Table 3 compared with the paper as relative errors (:func:`table3_merit`): the three
+#: peak speeds [m/s], the ball's release speed [m/s] and the release time [s, from the start of the
+#: paper's 0.860 s grid, so its relative error is small by construction].
+TABLE3_MERIT_COLUMNS = ("elbow_max_speed", "wrist_max_speed", "hand_max_speed", "ball_release_speed", "release_time")
+#: A column of a ball is "within" the paper when |ours / paper - 1| <= this [-] [ours: the
+#: project's goal for Table 3, README "Table 3"].
+TABLE3_MERIT_TOL = 0.10
+
+
+def table3_errors(rows: dict, paper: dict = PAPER_TABLE3_R2, columns=TABLE3_MERIT_COLUMNS) -> dict:
+    """Relative error of each ball's Table 3 row against the paper's: ours / paper - 1.
+
+    Args:
+      rows: dict name -> row (:func:`table3_row`; at least ``columns``).
+      paper: dict name -> paper row (:data:`PAPER_TABLE3_R2` or :data:`PAPER_TABLE3_R1`).
+      columns: the keys compared (default :data:`TABLE3_MERIT_COLUMNS`).
+    Returns:
+      dict name -> {column: relative error [-]}, for the balls of ``rows`` that ``paper`` has, in
+      ``rows``' order; a column missing or non-finite on either side is None.
+    """
+    out = {}
+    for n, row in rows.items():
+        if n not in paper:
+            continue
+        errs = {}
+        for c in columns:
+            ours, ref = row.get(c), paper[n].get(c)
+            ok = ours is not None and ref is not None and math.isfinite(float(ours)) and math.isfinite(float(ref)) \
+                and float(ref) != 0.0
+            errs[c] = float(ours) / float(ref) - 1.0 if ok else None
+        out[n] = errs
+    return out
+
+
+def table3_merit(rows: dict, paper: dict = PAPER_TABLE3_R2, columns=TABLE3_MERIT_COLUMNS,
+                 tol: float = TABLE3_MERIT_TOL) -> dict:
+    """Table 3 against one reading of the paper: relative errors and, per column, the count within ``tol``.
+
+    Args: rows, paper, columns: as :func:`table3_errors`; tol: |relative error| counted as within [-].
+    Returns:
+      dict: ``errors`` (:func:`table3_errors`), ``within`` (column -> number of balls with
+      |error| <= tol), ``compared`` (column -> number of balls with an error), ``tolerance`` (tol).
+    """
+    if not tol >= 0:
+        raise ValueError(f"tol: expected a relative tolerance >= 0, got {tol}")
+    errors = table3_errors(rows, paper, columns)
+    within = {c: sum(1 for e in errors.values() if e[c] is not None and abs(e[c]) <= tol) for c in columns}
+    compared = {c: sum(1 for e in errors.values() if e[c] is not None) for c in columns}
+    return {"errors": errors, "within": within, "compared": compared, "tolerance": float(tol)}
+
+
+# --------------------------------------------------------------------------
+# Branches: distances between motions, and the label of each optimum
+# --------------------------------------------------------------------------
+def motion_distance(q_a, q_b):
+    """RMS and largest distance of two motions over the arm's coordinates theta5..theta11 and all samples.
+
+    Pure jax.numpy: jit-able and vmappable (``jax.vmap(motion_distance, (0, None))`` gives every
+    motion of a batch against one). Angles are not wrapped (the joints' ranges are narrower than 2 pi).
+
+    Args:
+      q_a, q_b: joint coordinates [m, rad] (N, 12) on one grid.
+    Returns:
+      (rms, max): () arrays [rad], sqrt(mean over samples and the 7 coordinates of (q_a - q_b)^2) and
+      max |q_a - q_b| over the same.
+    Raises:
+      ValueError: the shapes differ or are not (N, 12).
+    """
+    q_a, q_b = jnp.asarray(q_a), jnp.asarray(q_b)
+    if q_a.shape != q_b.shape or q_a.ndim != 2 or q_a.shape[-1] != 12:
+        raise ValueError(f"q_a, q_b: expected two (N, 12) motions on one grid, got {q_a.shape} and {q_b.shape}")
+    d = q_a[:, ARM] - q_b[:, ARM]
+    return jnp.sqrt(jnp.mean(d * d)), jnp.max(jnp.abs(d))
+
+
+@jax.jit
+def _distances(q_optima, q_initial, ref):
+    from_initial = jax.vmap(motion_distance, (0, None))(q_optima, q_initial)
+    pairwise = jax.vmap(lambda a: jax.vmap(motion_distance, (None, 0))(a, q_optima))(q_optima)
+    return from_initial, (pairwise[0][:, ref], pairwise[1][:, ref]), pairwise[0]
+
+
+def branch_distances(q_optima, q_initial, reference: int = 0) -> dict:
+    """Every optimum's distance from the initial motion and from the reference ball's optimum.
+
+    Args:
+      q_optima: the optima [m, rad] (B, N, 12); q_initial: the initial motion [m, rad] (N, 12);
+      reference: index of the reference ball in ``q_optima`` (0 <= reference < B).
+    Returns:
+      dict of numpy arrays [rad] (:func:`motion_distance` over theta5..theta11 and all samples):
+      ``rms_from_initial``, ``max_from_initial``, ``rms_from_reference``, ``max_from_reference``
+      (B,), and ``pairwise_rms`` (B, B), the RMS distance of every pair of optima.
+    """
+    q_optima = np.asarray(q_optima, dtype=float)
+    q_initial = np.asarray(q_initial, dtype=float)
+    if q_optima.ndim != 3 or q_optima.shape[1:] != q_initial.shape:
+        raise ValueError(f"q_optima: expected (B, N, 12) on q_initial's grid {q_initial.shape}, got {q_optima.shape}")
+    if not 0 <= int(reference) < q_optima.shape[0]:
+        raise ValueError(f"reference: expected an index in 0..{q_optima.shape[0] - 1}, got {reference}")
+    (ri, mi), (rr, mr), pair = jax.device_get(_distances(q_optima, q_initial, int(reference)))
+    return {"rms_from_initial": np.asarray(ri), "max_from_initial": np.asarray(mi),
+            "rms_from_reference": np.asarray(rr), "max_from_reference": np.asarray(mr),
+            "pairwise_rms": np.asarray(pair)}
+
+
+def _branch_name(k: int) -> str:
+    """The k-th branch label: A, B, ..., Z, then A1, B1, ..."""
+    return chr(ord("A") + k % 26) + (str(k // 26) if k >= 26 else "")
+
+
+def branch_labels(pairwise_rms, reference: int = 0, threshold: float = presets.BRANCH_RMS_THRESHOLD) -> list:
+    """A branch label per optimum, by leader clustering of their RMS distances (docs/model.md, "Branches").
+
+    The reference optimum leads branch "A". The others, in order, join the first branch (in the order
+    the branches were opened) whose leader is within ``threshold`` [rad] RMS of them, else open the
+    next branch ("B", "C", ...) and lead it. So every optimum within ``threshold`` of the reference's
+    is "A", and a non-finite distance never joins a branch.
+
+    Args:
+      pairwise_rms: RMS distances of every pair of optima [rad] (B, B) (:func:`branch_distances`).
+      reference: index of the reference optimum; threshold: the largest RMS distance to a leader [rad]
+        (default presets.BRANCH_RMS_THRESHOLD).
+    Returns:
+      list of B labels.
+    """
+    d = np.asarray(pairwise_rms, dtype=float)
+    if d.ndim != 2 or d.shape[0] != d.shape[1] or d.shape[0] == 0:
+        raise ValueError(f"pairwise_rms: expected a square (B, B) matrix, got {d.shape}")
+    if not 0 <= int(reference) < d.shape[0]:
+        raise ValueError(f"reference: expected an index in 0..{d.shape[0] - 1}, got {reference}")
+    if not threshold >= 0:
+        raise ValueError(f"threshold: expected an RMS distance >= 0 rad, got {threshold}")
+    leaders, labels = [int(reference)], [None] * d.shape[0]
+    labels[int(reference)] = _branch_name(0)
+    for i in range(d.shape[0]):
+        if labels[i] is not None:
+            continue
+        k = next((k for k, j in enumerate(leaders) if np.isfinite(d[i, j]) and d[i, j] <= threshold), None)
+        if k is None:
+            k = len(leaders)
+            leaders.append(i)
+        labels[i] = _branch_name(k)
+    return labels
 
 
 _TABLE3_LABELS = (

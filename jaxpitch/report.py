@@ -80,7 +80,10 @@ class SweepReport:
     optimisation_seconds, platform: what produced it; arm (:class:`jaxpitch.model.ArmModel`)
     and balls (name -> :class:`jaxpitch.balls.Ball`): the model, for the marker files
     (:func:`jaxpitch.markers.markers_from_report`; None / empty in a report built by hand);
-    sensitivity: per ball, summary.json's ``sensitivity`` object (:func:`sensitivity_entries`).
+    sensitivity: per ball, summary.json's ``sensitivity`` object (:func:`sensitivity_entries`);
+    sign_groups: (label, reason) per ball by the paper's own criterion (the sign of Table 3's bottom
+    row, ``analysis.group_balls(rule="sign")``); branch: per ball, :func:`branch_entries`' dict (label
+    and distances [rad]); branch_reference: the ball whose optimum leads branch "A".
     """
 
     names: list
@@ -104,6 +107,9 @@ class SweepReport:
     arm: object = None
     balls: dict = dataclasses.field(default_factory=dict)
     sensitivity: dict = dataclasses.field(default_factory=dict)
+    sign_groups: dict = dataclasses.field(default_factory=dict)
+    branch: dict = dataclasses.field(default_factory=dict)
+    branch_reference: str = ""
 
     @property
     def unconverged(self) -> list:
@@ -222,6 +228,29 @@ def sensitivity_entries(arm, motion: Motion, balls: list, res: dict, config: Opt
     return {n: _sensitivity_entry(found.get(n)) for n in names}
 
 
+def branch_reference(names) -> str:
+    """The ball whose optimum leads branch "A": presets.BRANCH_REFERENCE_BALL if in ``names``, else the first."""
+    names = list(names)
+    return presets.BRANCH_REFERENCE_BALL if presets.BRANCH_REFERENCE_BALL in names else names[0]
+
+
+def branch_entries(names, q_optima, q_initial, reference: str) -> dict:
+    """Per ball, its optimum's branch label and distances (:func:`jaxpitch.analysis.branch_distances`).
+
+    Args: names: the balls, in the order of ``q_optima`` [m, rad] (B, N, 12); q_initial: the initial
+    motion [m, rad] (N, 12); reference: the ball leading branch "A" (one of ``names``).
+    Returns: name -> dict ``label`` (:func:`jaxpitch.analysis.branch_labels`, threshold
+    presets.BRANCH_RMS_THRESHOLD), ``rms_from_initial``, ``max_from_initial``, ``rms_from_reference``,
+    ``max_from_reference`` [rad] over theta5..theta11 and all samples.
+    """
+    names = list(names)
+    ref = names.index(reference)
+    d = analysis.branch_distances(q_optima, q_initial, ref)
+    labels = analysis.branch_labels(d["pairwise_rms"], ref)
+    keys = ("rms_from_initial", "max_from_initial", "rms_from_reference", "max_from_reference")
+    return {n: {"label": labels[i], **{k: float(d[k][i]) for k in keys}} for i, n in enumerate(names)}
+
+
 def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig, *, source: str = "",
             settings: dict | None = None, optimisation_seconds: float | None = None,
             progress=logging.getLogger(__name__).info, sensitivity: bool = True,
@@ -275,6 +304,9 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
     t = np.asarray(motion.t)
     groups = analysis.group_balls_explained(rows)  # the margin rule (docs/model.md, "Grouping")
     rate_groups = analysis.group_balls_explained(rows, rule="rate")  # the former rule, for comparison
+    sign_groups = analysis.group_balls_explained(rows, rule="sign")  # the paper's own criterion
+    reference = branch_reference(names)
+    branch = branch_entries(names, q_all, np.asarray(motion.q), reference)
     labels = {n: g[0] for n, g in groups.items()}
     event_checks = {n: analysis.check_events(analysis.pitch_events(
         t, res["q"][i], series[n]["release"]["index"], series[n]["release"]["speed"])) for i, n in enumerate(names)}
@@ -284,7 +316,7 @@ def analyse(arm, motion: Motion, balls: dict, res: dict, config: OptimizeConfig,
                        comparison=comparison, flags=_plausibility(names, rows, taus), config=config, source=source,
                        settings=dict(settings or {}), optimisation_seconds=optimisation_seconds,
                        platform=platform or jax.devices()[0].platform, arm=arm, balls={n: balls[n] for n in names},
-                       sensitivity=sens)
+                       sensitivity=sens, sign_groups=sign_groups, branch=branch, branch_reference=reference)
 
 
 def table3_files(names, rows) -> tuple[str, str]:
@@ -301,15 +333,47 @@ def table3_files(names, rows) -> tuple[str, str]:
     return buf.getvalue(), "\n".join(md) + "\n"
 
 
+#: The paper's Table 3 in its two readings (jaxpitch.analysis, "Column assignment"), R2 first.
+READINGS = (("R2", analysis.PAPER_TABLE3_R2), ("R1", analysis.PAPER_TABLE3_R1))
+
+
+def table3_merits(rows: dict) -> dict:
+    """:func:`jaxpitch.analysis.table3_merit` of ``rows`` against each reading: reading -> merit."""
+    return {reading: analysis.table3_merit(rows, paper) for reading, paper in READINGS}
+
+
+def _sign_groups(rep: SweepReport) -> dict:
+    """(label, reason) per ball by the paper's criterion (computed from the rows in a report built without it)."""
+    return rep.sign_groups or analysis.group_balls_explained(rep.rows, rule="sign")
+
+
+def _group_labels(rep: SweepReport) -> dict:
+    """rule -> {ball: label}: the paper's criterion (sign), the margin rule, the rate rule."""
+    return {"sign": {n: g[0] for n, g in _sign_groups(rep).items()},
+            "margin": {n: g[0] for n, g in rep.groups.items()},
+            "rate": {n: g[0] for n, g in rep.rate_groups.items()}}
+
+
 def summary(rep: SweepReport) -> dict:
     """summary.json: settings, statuses, the FD check, terms, weights, torques, groups, events, flight."""
     res, rows = rep.res, rep.rows
     out = {"source": rep.source, "settings": {**rep.settings, "rel_grad_tolerance": REL_GRAD_TOL,
                                               "outer_tolerance_rad": rep.config.outer_tol},
            "optimisation_seconds": rep.optimisation_seconds,
-           "all_converged": all(rep.solver[n]["verified"] for n in rep.names), "balls": {}}
+           "all_converged": all(rep.solver[n]["verified"] for n in rep.names),
+           "branch_reference": rep.branch_reference or None, "branch_threshold_rad": presets.BRANCH_RMS_THRESHOLD,
+           "branches": [{"label": lab, "balls": [n for n in rep.names if rep.branch[n]["label"] == lab]}
+                        for lab in dict.fromkeys(rep.branch[n]["label"] for n in rep.names if n in rep.branch)],
+           "grouping_agreement": {rule: dict(zip(("agree", "compared"), analysis.group_agreement(labels)))
+                                  for rule, labels in _group_labels(rep).items()},
+           "table3_merit": {"tolerance": analysis.TABLE3_MERIT_TOL,
+                            **{reading: {k: m[k] for k in ("within", "compared")}
+                               for reading, m in table3_merits(rep.rows).items()}},
+           "balls": {}}
+    merits = table3_merits(rep.rows)
     for i, n in enumerate(rep.names):
         g = rep.groups[n]
+        b = rep.branch.get(n, {})
         out["balls"][n] = {
             **rep.solver[n],
             "objective": float(res["value"][i]),
@@ -321,6 +385,13 @@ def summary(rep: SweepReport) -> dict:
             "release_margin_mps": float(rows[n]["release_margin"]),
             "margin_window_mps": [float(rows[n]["margin_window_min"]), float(rows[n]["margin_window_max"])],
             "group_rate_rule": rep.rate_groups[n][0], "group_rate_rule_reason": rep.rate_groups[n][1],
+            "group_sign_rule": _sign_groups(rep)[n][0], "group_sign_rule_reason": _sign_groups(rep)[n][1],
+            "table3_relative_error": {reading: m["errors"].get(n) for reading, m in merits.items()},
+            "branch": b.get("label"),
+            "distance_from_initial_rms_rad": b.get("rms_from_initial"),
+            "distance_from_initial_max_rad": b.get("max_from_initial"),
+            "distance_from_reference_rms_rad": b.get("rms_from_reference"),
+            "distance_from_reference_max_rad": b.get("max_from_reference"),
             "events": {c["name"]: {"value": c["value"], "published": [c["low"], c["high"]], "unit": c["unit"],
                                    "inside": c["inside"]} for c in rep.event_checks[n]},
             "paper_group": analysis.PAPER_GROUPS.get(n),
@@ -503,6 +574,115 @@ def _sensitivity_lines(rep: SweepReport) -> list:
     return lines
 
 
+_MERIT_LABELS = {"elbow_max_speed": "elbow max", "wrist_max_speed": "wrist max", "hand_max_speed": "hand max",
+                 "ball_release_speed": "ball release speed", "release_time": "release time"}
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{100.0 * v:+.1f}"
+
+
+def _table3_merit_lines(rows: dict) -> list:
+    """report.md's "Table 3 against the paper": relative errors per column in both readings, counts within 10 %."""
+    tol = analysis.TABLE3_MERIT_TOL
+    cols = analysis.TABLE3_MERIT_COLUMNS
+    lines = ["", "## Table 3 against the paper", "",
+             f"Relative error ours / paper - 1 [%] per ball and column (analysis.table3_merit); the last row counts "
+             f"the balls within {100 * tol:g} % of the paper (analysis.TABLE3_MERIT_TOL). The release time is "
+             "counted from the start of the grid, so its relative error is small by construction."]
+    for reading, paper in READINGS:
+        m = analysis.table3_merit(rows, paper)
+        which = "baseball .. American football" if reading == "R2" else "golf .. basketball"
+        lines += ["", f"Reading {reading} ({which}):", "",
+                  "| ball | " + " | ".join(f"{_MERIT_LABELS.get(c, c)} [%]" for c in cols) + " |",
+                  "|---" * (len(cols) + 1) + "|"]
+        lines += [f"| {n} | " + " | ".join(_pct(e[c]) for c in cols) + " |" for n, e in m["errors"].items()]
+        lines.append(f"| within {100 * tol:g} % | " + " | ".join(f"{m['within'][c]}/{m['compared'][c]}" for c in cols)
+                     + " |")
+    return lines
+
+
+def _grouping_lines(rep: SweepReport) -> list:
+    """report.md's "Grouping": the paper's criterion first, the margin rule beside it, each with its count."""
+    labels = _group_labels(rep)
+    signs = _sign_groups(rep)
+    n_sign, of_sign = analysis.group_agreement(labels["sign"])
+    n_margin, of_margin = analysis.group_agreement(labels["margin"])
+    n_rate, of_rate = analysis.group_agreement(labels["rate"])
+    lines = ["", "## Grouping", "",
+             "The paper's criterion (Discussion): the sign of Table 3's bottom row, negative -> I, positive -> II "
+             "(analysis.group_balls, rule \"sign\"). Beside it the margin rule, the default label elsewhere: the "
+             f"sign of v_ball - v_hand_end at release (boundary within +-{analysis.MARGIN_TOL:g} m/s), and, for "
+             "comparison, the rate rule (the bottom row's sign with acceleration-phase overtaking).", "",
+             "| ball | paper | paper's criterion (sign) | agree | margin rule | agree | reason (margin) | rate rule |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n in rep.names:
+        paper = analysis.PAPER_GROUPS.get(n)
+
+        def agree(lab):
+            return "-" if paper is None else ("yes" if lab == paper else "no")
+
+        lines.append(f"| {n} | {paper or '-'} | {signs[n][0]} | {agree(signs[n][0])} | {rep.groups[n][0]} | "
+                     f"{agree(rep.groups[n][0])} | {rep.groups[n][1]} | {rep.rate_groups[n][0]} |")
+    lines += ["", f"Agreement with the paper's groups: {n_sign} of {of_sign} balls by the paper's criterion (sign), "
+              f"{n_margin} of {of_margin} by the margin rule ({n_rate} of {of_rate} by the rate rule)."]
+    return lines
+
+
+def _branch_lines(rep: SweepReport) -> list:
+    """report.md's "Branches": per ball its label and its optimum's distances from the initial motion and the reference."""
+    if not rep.branch:
+        return []
+    ref = rep.branch_reference
+    tol = presets.BRANCH_RMS_THRESHOLD
+    on_a = [n for n in rep.names if rep.branch[n]["label"] == "A"]
+    lines = ["", "## Branches", "",
+             "Distance of each ball's optimum over theta5..theta11 and all samples (analysis.branch_distances; RMS "
+             f"and largest |difference| [rad]) from the initial motion and from the optimum of {ref}, the reference. "
+             f"Label (analysis.branch_labels; docs/model.md, \"Branches\"): {ref}'s optimum leads branch A; each other "
+             f"optimum joins the first branch whose leader is within {tol:g} rad RMS of it "
+             "(presets.BRANCH_RMS_THRESHOLD), else leads the next (B, C, ...).", "",
+             f"| ball | branch | RMS from initial [rad] | max from initial [rad] | RMS from {ref} [rad] | "
+             f"max from {ref} [rad] | abduction at release [deg] |", "|---|---|---|---|---|---|---|"]
+    for n in rep.names:
+        b = rep.branch[n]
+        abd = next((c["value"] for c in rep.event_checks.get(n, []) if c["name"] == "shoulder_abduction_br"), None)
+        lines.append(f"| {n} | {b['label']} | {b['rms_from_initial']:.3f} | {b['max_from_initial']:.3f} | "
+                     f"{b['rms_from_reference']:.3f} | {b['max_from_reference']:.3f} | "
+                     f"{'-' if abd is None else f'{abd:.1f}'} |")
+    lines += ["", f"{len(on_a)} of {len(rep.names)} balls on branch A ({', '.join(on_a)}); "
+              f"{len(dict.fromkeys(rep.branch[n]['label'] for n in rep.names))} branch(es) in all."]
+    return lines
+
+
+def console_summary(rep: SweepReport) -> list:
+    """The main job's closing lines after Table 3: grouping against the paper, Table 3's merit, the branches."""
+    signs = _sign_groups(rep)
+    lines = ["grouping (paper's criterion = sign of Table 3's bottom row; margin rule; paper):"]
+    for n in rep.names:
+        paper = analysis.PAPER_GROUPS.get(n)
+        sign, margin = signs[n][0], rep.groups[n][0]
+        verdict = "-" if paper is None else ("agree" if margin == paper else "DIFFER")
+        lines.append(f"  {n:18s} sign {sign:9s} margin {margin:9s} paper {str(paper or '-'):9s} {verdict} (margin)")
+    counts = {rule: analysis.group_agreement(labels) for rule, labels in _group_labels(rep).items()}
+    lines.append(f"  agree with the paper: {counts['sign'][0]}/{counts['sign'][1]} by the paper's criterion, "
+                 f"{counts['margin'][0]}/{counts['margin'][1]} by the margin rule")
+    tol = analysis.TABLE3_MERIT_TOL
+    for reading, m in table3_merits(rep.rows).items():
+        lines.append(f"Table 3 within {100 * tol:g} % of the paper ({reading}): " + ", ".join(
+            f"{_MERIT_LABELS.get(c, c)} {m['within'][c]}/{m['compared'][c]}" for c in analysis.TABLE3_MERIT_COLUMNS))
+    if rep.branch:
+        ref = rep.branch_reference
+        lines.append(f"branches (theta5..11 over all samples, RMS / max [rad]; A = within "
+                     f"{presets.BRANCH_RMS_THRESHOLD:g} rad RMS of {ref}'s optimum):")
+        for n in rep.names:
+            b = rep.branch[n]
+            lines.append(f"  {n:18s} {b['label']:3s} from initial {b['rms_from_initial']:.3f} / "
+                         f"{b['max_from_initial']:.3f}  from {ref} {b['rms_from_reference']:.3f} / "
+                         f"{b['max_from_reference']:.3f}")
+    return lines
+
+
 def report_markdown(rep: SweepReport, figures) -> str:
     """report.md: Table 3 against both readings, grouping, solver, events, plausibility, figures."""
     names, rows, res = rep.names, rep.rows, rep.res
@@ -512,24 +692,15 @@ def report_markdown(rep: SweepReport, figures) -> str:
              "## Table 3 (ours, with the paper's value in brackets: reading R2, baseball .. American football)", "",
              "```", analysis.table3_text(rows), "```", "",
              "The same, with the paper's values in reading R1 (golf .. basketball; docs/model.md, \"Table 3\"):", "",
-             "```", analysis.table3_text(rows, paper=analysis.PAPER_TABLE3_R1), "```", "", "## Grouping", "",
-             f"Margin rule: the sign of v_ball - v_hand_end at release (boundary within +-{analysis.MARGIN_TOL:g} m/s); "
-             "the rate rule (sign of Table 3's bottom row with acceleration-phase overtaking) beside it for comparison.", "",
-             "| ball | ours (margin) | paper | agree | reason | rate rule |", "|---|---|---|---|---|---|"]
-    for r in rep.comparison:
-        lines.append(f"| {r['ball']} | {r['ours']} | {r['paper'] or '-'} | {'yes' if r['agree'] else 'no'} | "
-                     f"{rep.groups[r['ball']][1]} | {rep.rate_groups[r['ball']][0]} |")
-    n_agree = sum(1 for r in rep.comparison if r["agree"])
+             "```", analysis.table3_text(rows, paper=analysis.PAPER_TABLE3_R1), "```"]
     caveat = ("Differences from the paper can come from a different initial motion (a synthetic fastball or "
               "another pitcher, not the paper's captured professional), our penalty shapes (C2 squared hinges) and "
               "weight floors, the B-spline parameterisation, the optimisation budget (--quick runs are not converged) "
               "and which of several neighbouring local optima the optimiser reaches (the objective is nonconvex: "
-              "different rounding, e.g. --batch, can end a ball in another one; docs/model.md, Convergence). "
-              "The model is not tuned to force the paper's answer.")
-    lead = (f"All {n_agree} balls fall in the paper's group." if n_agree == len(rep.comparison) else
-            f"{n_agree} of {len(rep.comparison)} balls fall in the paper's group.")
-    lines += ["", lead + " " + caveat, "",
-              "## Solver", "",
+              "different rounding, e.g. --batch, can end a ball in another one; docs/model.md, Convergence; "
+              "\"Branches\" below says which). The model is not tuned to force the paper's answer.")
+    lines += _table3_merit_lines(rows) + _grouping_lines(rep) + ["", caveat] + _branch_lines(rep)
+    lines += ["", "## Solver", "",
               f"Converged means: the last inner BFGS loop ended at a relative gradient ||dE/dy||_inf / |E| below "
               f"{REL_GRAD_TOL:g} per rad and the outer loop's last motion change max |d theta| was below "
               f"{rep.config.outer_tol:g} rad; 'FD' says whether central finite differences of E along the gradient and "

@@ -191,3 +191,32 @@ def test_every_ball_map_column_is_documented():
     generic = {re.sub(r"_default(_initial)?(?=_|$)", "_<label>", k) for k in keys}  # per map -> <label>
     assert "r_boundary_<label>_m" in generic and "spread_m" in generic
     assert _undocumented(generic, _section("ball map")) == []
+
+
+def test_report_shows_both_grouping_rules_with_counts_and_table3_merit_and_branches(written):
+    from jaxpitch import analysis, report
+
+    rep, out, _, _ = written
+    md = report.report_markdown(rep, [])
+    grouping = md.split("## Grouping", 1)[1].split("\n## ", 1)[0]
+    header = next(ln for ln in grouping.splitlines() if ln.startswith("| ball |"))
+    assert header.index("paper's criterion (sign)") < header.index("margin rule")  # the paper's criterion first
+    sign = {n: analysis.group_balls(rep.rows, rule="sign")[n] for n in rep.names}
+    n_sign = sum(sign[n] == analysis.PAPER_GROUPS[n] for n in rep.names)  # by hand: golf I, basketball II
+    n_margin = sum(rep.groups[n][0] == analysis.PAPER_GROUPS[n] for n in rep.names)
+    assert (f"{n_sign} of 2 balls by the paper's criterion (sign), {n_margin} of 2 by the margin rule") in grouping
+    merit = md.split("## Table 3 against the paper", 1)[1].split("\n## ", 1)[0]
+    assert "Reading R2" in merit and "Reading R1" in merit and merit.count("| within 10 % |") == 2
+    s = json.loads((out / "summary.json").read_text())
+    assert s["grouping_agreement"]["sign"] == {"agree": n_sign, "compared": 2}
+    assert s["grouping_agreement"]["margin"] == {"agree": n_margin, "compared": 2}
+    # the fixture's motions are the initial motion itself: distance 0, every ball on branch A; golf leads it
+    assert s["branch_reference"] == "golf"
+    for n in rep.names:
+        b = s["balls"][n]
+        assert b["branch"] == "A" and b["distance_from_initial_rms_rad"] == 0.0
+        assert b["group_sign_rule"] == sign[n]
+    assert "## Branches" in md and "2 of 2 balls on branch A" in md
+    lines = report.console_summary(rep)
+    assert any(ln.startswith("branches (") for ln in lines)
+    assert any(f"{n_sign}/2 by the paper's criterion, {n_margin}/2 by the margin rule" in ln for ln in lines)

@@ -308,10 +308,8 @@ def _run(args) -> int:
 
     log.info("")
     log.info(md_text)
-    log.info("grouping (ours vs paper):")
-    for r in rep.comparison:
-        log.info(f"  {r['ball']:18s} {r['ours']:9s} paper {str(r['paper'] or '-'):9s} "
-                 f"{'agree' if r['agree'] else 'DIFFER'}")
+    for line in report.console_summary(rep):
+        log.info(line)
     log.info(f"\nwrote {len(files)} files to {out} in {time.perf_counter() - t_start:.1f} s")
     if unconverged:
         msg = (f"{len(unconverged)} of {len(names)} balls did not converge: "
