@@ -133,16 +133,12 @@ def _forward_pass(sw, sv, qd_t, qdd_t, g):
     return vw, vv, aw, av
 
 
-def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=None):
-    """Recursive Newton-Euler per body: the generalised forces of each body (B, 12, T).
+def _body_spatial_forces(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=None):
+    """Each body's spatial force f = I a + v x* I v at the world origin (RNEA's forward half).
 
-    Args as :func:`trace_form_time_last`. Spatial vectors in Plucker coordinates
-    at the world origin (Featherstone R. (2008) Rigid Body Dynamics Algorithms,
-    Table 5.1 RNEA, with ground coordinates as in section 5.3): forward pass
-    v_i = v_{i-1} + S_i qd_i, a_i = a_{i-1} + S_i qdd_i + v_i x S_i qd_i with
-    a_{-1} = (0, -g) for gravity; body force f = I a + v x* I v; backward pass
-    f_i = sum of the forces of the bodies beyond joint i, tau_i = S_i^T f_i.
-    On a serial chain each recursion is a cumulative sum over the joints.
+    Args as :func:`trace_form_time_last`. Returns (chain, twists (sw, sv) (12, 3, T), body
+    frames (B,), moments n (B, 3, T) [N m] and forces f (B, 3, T) [N]) with gravity in a
+    (a_{-1} = (0, -g)), so f is what the joints must transmit to body b.
     """
     dtype = q_t.dtype
     c = chain(arm, q_t)
@@ -174,10 +170,26 @@ def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=Non
         # f = I a + v x* (I v) (Featherstone eq. 2.32: v x* f = (w x n + v x f, w x f)).
         forces_n.append(n_a + jnp.cross(vw[n], n_v, axis=0) + jnp.cross(vv[n], f_v, axis=0))
         forces_f.append(f_a + jnp.cross(vw[n], f_v, axis=0))
-    frames = jnp.asarray([b[0] for b in bodies])
-    mask = (jnp.arange(N_JOINTS)[:, None] <= frames[None, :]).astype(dtype)  # joint i carries body b
+    frames = np.asarray([b[0] for b in bodies])
+    return c, (sw, sv), frames, jnp.stack(forces_n), jnp.stack(forces_f)
+
+
+def _newton_euler_bodies(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=None):
+    """Recursive Newton-Euler per body: the generalised forces of each body (B, 12, T).
+
+    Args as :func:`trace_form_time_last`. Spatial vectors in Plucker coordinates
+    at the world origin (Featherstone R. (2008) Rigid Body Dynamics Algorithms,
+    Table 5.1 RNEA, with ground coordinates as in section 5.3): forward pass
+    v_i = v_{i-1} + S_i qd_i, a_i = a_{i-1} + S_i qdd_i + v_i x S_i qd_i with
+    a_{-1} = (0, -g) for gravity; body force f = I a + v x* I v; backward pass
+    f_i = sum of the forces of the bodies beyond joint i, tau_i = S_i^T f_i.
+    On a serial chain each recursion is a cumulative sum over the joints.
+    """
+    c, (sw, sv), frames, forces_n, forces_f = _body_spatial_forces(arm, q_t, qd_t, qdd_t, ball, gravity)
+    dtype = q_t.dtype
+    mask = jnp.asarray(np.arange(N_JOINTS)[:, None] <= frames[None, :], dtype)  # joint i carries body b
     # Generalised force of each body's spatial force on each joint: (bodies, 12, T).
-    per_body = jnp.einsum("bkt,ikt->bit", jnp.stack(forces_n), sw) + jnp.einsum("bkt,ikt->bit", jnp.stack(forces_f), sv)
+    per_body = jnp.einsum("bkt,ikt->bit", forces_n, sw) + jnp.einsum("bkt,ikt->bit", forces_f, sv)
     return per_body * mask.T[:, :, None]
 
 
@@ -187,6 +199,45 @@ def newton_euler_time_last(arm: ArmModel, q_t, qd_t, qdd_t, ball=None, gravity=N
     Args as :func:`trace_form_time_last`; see :func:`_newton_euler_bodies`.
     """
     return jnp.sum(_newton_euler_bodies(arm, q_t, qd_t, qdd_t, ball, gravity), axis=0)
+
+
+def joint_wrench(arm: ArmModel, q, qd, qdd, ball=None, *, joint: int, gravity=None):
+    """The force and moment transmitted through a joint to the bodies beyond it (Newton-Euler).
+
+    The net load the proximal segment exerts on the distal ones (muscles, ligaments and joint
+    contact together), as a lab's inverse dynamics reports a "joint moment": RNEA's backward
+    pass before the projection on the joint's axis (Featherstone 2008, Table 5.1). The moment
+    is taken about the joint's centre, the origin of frame ``joint - 1`` (the shoulder for
+    joints 5-7, the elbow for joint 8, the wrist for joints 9-11); its component along the
+    joint's own axis is that joint's generalised force, the other two are the constraint
+    moments the model's joint carries (e.g. the elbow's varus-valgus moment).
+
+    Args:
+      arm: the model (right- or left-handed: the load is mirrored with the arm).
+      q, qd, qdd: (T, 12) [m, rad], [m/s, rad/s], [m/s^2, rad/s^2].
+      ball: held ball (before release), a Table 2 name, or None.
+      joint: 0..11 (static).
+      gravity: (3,) [m/s^2], default presets.GRAVITY.
+    Returns:
+      (moment (T, 3) [N m] about the joint centre, force (T, 3) [N]), in the world frame.
+    """
+    arm = check_arm(arm)
+    ball = as_ball(ball, allow_none=True, single=True)
+    if not 0 <= int(joint) < N_JOINTS:
+        raise ValueError(f"joint: expected 0..{N_JOINTS - 1}, got {joint!r}")
+    q, qd, qdd = as_coordinates(q), as_coordinates(qd, "qd", "m/s, rad/s"), as_coordinates(qdd, "qdd", "m/s^2, rad/s^2")
+    if q.ndim != 2 or not q.shape == qd.shape == qdd.shape:
+        raise ValueError(f"q, qd, qdd: expected equal shapes (T, 12), got {q.shape}, {qd.shape}, {qdd.shape}")
+    # chain() walks the right-handed arm; a left-handed one is its mirror image with the same q
+    c, _, frames, n, f = _body_spatial_forces(arm, q.T, qd.T, qdd.T, ball, gravity)
+    beyond = jnp.asarray(frames >= int(joint), n.dtype)[:, None, None]
+    n_o, f_o = jnp.sum(n * beyond, axis=0), jnp.sum(f * beyond, axis=0)  # at the world origin (3, T)
+    centre = c.axis_point[int(joint)]  # origin of frame joint - 1 (3, T)
+    moment = n_o - jnp.cross(centre, f_o, axis=0)  # n_P = n_O - p x f
+    if arm.mirrored:  # S = diag(1, -1, 1): forces mirror as vectors, moments as pseudo-vectors
+        s = jnp.asarray([1.0, -1.0, 1.0], n.dtype)[:, None]
+        moment, f_o = -s * moment, s * f_o
+    return moment.T, f_o.T
 
 
 class TrunkMotion(NamedTuple):

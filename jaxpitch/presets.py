@@ -100,6 +100,9 @@ BALL_ORDER = tuple(TABLE2)
 # --------------------------------------------------------------------------
 #: Reference stature of de Leva's male sample [m] [dL]; the default subject.
 DE_LEVA_STATURE = 1.741
+#: Segment masses as fractions of body mass, male [dL] Table 4: upper arm, forearm, hand. Used only
+#: to scale the arm to a pitcher's body mass when an import is validated (the model keeps Table 1's).
+DE_LEVA_MASS_FRACTIONS = (0.0271, 0.0162, 0.0061)
 #: Segment lengths at the reference stature [m] [dL Table 4, male]:
 #: upper arm (shoulder joint centre - elbow joint centre), forearm (elbow -
 #: wrist joint centre), hand (wrist joint centre - 3rd metacarpale, MET3).

@@ -31,11 +31,21 @@ ANGLE_TOL = 1e-5
 STEP_TOL = 0.5
 #: Real captures: RMS residual of the shoulder, elbow, wrist and hand [m] (the brief's 2 cm).
 ARM_RMS_TOL = 0.02
-#: Real captures: largest RMS hip residual [m]; the rigid trunk cannot follow the real
-#: one (lead hip -> shoulder 0.55-0.72 m in 1031_2), see capture.DEFAULT_WEIGHTS.
-HIP_RMS_TOL = 0.06
+#: The trunk's rotations against the captured thorax's heading and forward tilt [deg] (THORAX_WEIGHT).
+THORAX_TOL_DEG = 1.0
+#: The unfitted hip of a thorax-led fit [m]: the lead hip's distance below a thorax that turns ahead of the
+#: pelvis (OBP: 9-21 cm RMS); more means the trunk offset does not belong to the data.
+THORAX_HIP_RMS_TOL = 0.25
 #: Peak elbow extension velocity of an imported OBP pitch against OBP's own value for it (goal: within 10 %).
 ELBOW_EXTENSION_RTOL = 0.10
+#: The captured thorax's own peak axial velocity against OBP's torso rotation velocity for the pitch [-]:
+#: the same segment and definition, so only filtering and marker placement differ (measured 0.93-1.07).
+CAPTURE_TORSO_RTOL = 0.10
+#: The model trunk's torso rotation velocity against OBP's (the issue's goal, 25 %), where it is reached.
+TORSO_RTOL = 0.25
+#: Shoulder internal rotation and elbow varus moments against OBP's, the arm at the pitcher's body mass
+#: (the issue's goal, 30 %).
+MOMENT_RTOL = 0.30
 #: Release by the paper's rule vs the file's BR_time [s].
 RELEASE_TOL = 0.020
 #: [deg] max external rotation of a pitch and of its mirror image fitted as left-handed
@@ -251,9 +261,14 @@ def test_lowpass_is_zero_lag_and_minus_3db_at_cutoff():
 # ---------------------------------------------------------------------------
 # Real data
 # ---------------------------------------------------------------------------
-def _trunk_length_deviation(rep):
-    d = np.linalg.norm(rep.measured["shoulder"] - rep.measured["hip"], axis=1)
-    return float(np.sqrt(np.mean((d - float(jnp.linalg.norm(rep.arm.trunk_offset))) ** 2)))
+def _assert_trunk_follows_the_thorax(motion, rep):
+    """With thorax markers the trunk's rotations are the thorax's heading and forward tilt, and the hip is
+    not fitted (its residual is the rigid trunk's distance from a pelvis that turns behind the thorax)."""
+    assert rep.thorax is not None
+    target = capture.scaling.trunk_rotations(rep.thorax)
+    off = np.degrees(np.abs(np.angle(np.exp(1j * (np.asarray(motion.q)[:, 3:5] - target)))))
+    assert off.max() < THORAX_TOL_DEG, off.max()
+    assert rep.residual_rms["hip"] < THORAX_HIP_RMS_TOL
 
 
 @pytest.mark.parametrize("pitch", ["1031_2", "1031_3"])
@@ -263,9 +278,14 @@ def test_obp_landmarks_import(obp_dir, pitch):
     assert rep.stature == pytest.approx(1.9304) and rep.handedness == "right"
     for k in ("shoulder", "elbow", "wrist", "hand"):
         assert rep.residual_rms[k] < ARM_RMS_TOL, (k, rep.residual_rms)
-    # the hip residual is the rigid trunk's: about the measured trunk length's deviation
-    assert rep.residual_rms["hip"] < HIP_RMS_TOL
-    assert rep.residual_rms["hip"] <= 1.1 * _trunk_length_deviation(rep) + 0.005
+    _assert_trunk_follows_the_thorax(motion, rep)
+    from jaxpitch.capture import validate  # the joint-centre format against OBP's values for the pitch, as the C3D
+
+    r = validate.validation_row(rep, motion)
+    assert abs(r["capture_torso_velo"] / r["max_torso_rotational_velo_obp"] - 1) <= CAPTURE_TORSO_RTOL, r
+    assert abs(r["max_torso_rotational_velo_ratio"] - 1) <= TORSO_RTOL, r
+    assert abs(r["max_elbow_extension_velo_ratio"] - 1) <= ELBOW_EXTENSION_RTOL, r
+    assert all(abs(r[f"{k}_mass_scaled_ratio"] - 1) <= MOMENT_RTOL for k in validate.MOMENTS), r
     # release: the file's BR_time anchors the window; the paper's rule on the fit agrees
     assert rep.release_source == "BR_time"
     assert abs(rep.rule_release_time - rep.release_time) < RELEASE_TOL
@@ -288,7 +308,7 @@ def test_c3d_import(obp_dir):
     assert rep.stature == pytest.approx(73 * 0.0254)  # from the OBP file name
     for k in ("shoulder", "elbow", "wrist", "hand"):
         assert rep.residual_rms[k] < ARM_RMS_TOL, (k, rep.residual_rms)
-    assert rep.residual_rms["hip"] < HIP_RMS_TOL
+    _assert_trunk_follows_the_thorax(motion, rep)
     assert abs(rep.rule_release_time - rep.release_time) < RELEASE_TOL
     # plausible segments for a 1.85 m pitcher
     assert 0.25 < float(rep.arm.dh[2, 2]) < 0.45 and 0.2 < -float(rep.arm.dh[4, 2]) < 0.35
@@ -443,47 +463,58 @@ def test_c3d_subject_prefixed_labels_import_and_two_subjects_are_named(tmp_path,
     _raises(relabelled("two.c3d", two), "2 subjects", "'A'", "'B'")
 
 
-def test_a_trunk_that_hops_between_branches_is_named(obp_dir):
+def test_a_trunk_that_hops_between_branches_is_named(obp_dir, tmp_path):
     """A fit whose trunk turns faster than any of OBP's 411 fastballs warns with the file and the frames.
 
-    OBP 3035_1: the trunk steps 88 deg between two samples (a branch hop); 1562_1 stays continuous.
+    OBP 1031_3 without its thorax columns: the trunk is placed by the hip and shoulder alone and turns at
+    2,193 deg/s; with them (the file as OBP wrote it) it follows the thorax and stays below the bound.
     """
-    pytest.importorskip("ezc3d")
-    hopping = obp_dir / "c3d" / "001539_003035_69_204_002_FF_869.c3d"
-    if not hopping.exists():
-        pytest.skip(f"{hopping} not found")
-    with pytest.warns(capture.CaptureWarning, match=r"001539_003035.*trunk rotation rate up to \d+ deg/s at frames "
-                                                    r"[\d, -]+ of the window.*above 2074 deg/s"):
-        capture.load_motion(hopping)
+    rows = _csv_rows(obp_dir / "landmarks_1031.csv")
+    keep = [i for i, h in enumerate(rows[0]) if not h.startswith("thorax_")]
+    bare = _write_rows(tmp_path / "no_thorax.csv", [[r[i] for i in keep] for r in rows])
+    with pytest.warns(capture.CaptureWarning, match=r"no_thorax.csv \(pitch 1031_3\).*trunk rotation rate up to "
+                                                    r"\d+ deg/s at frames [\d, -]+ of the window.*above 2074 deg/s"):
+        capture.load_motion(bare, pitch="1031_3")
     with warnings.catch_warnings():
         warnings.simplefilter("error", capture.CaptureWarning)
-        capture.load_motion(obp_dir / "000874_001562_73_211_003_FF_918.c3d")
+        capture.load_motion(obp_dir / "landmarks_1031.csv", pitch="1031_3")
 
 
-def test_every_obp_c3d_pitch_imports_with_arm_residuals_under_2_cm(obp_dir):
-    """All twelve pitchers' fastballs in ../shared/data/obp (seven right-, four left-handed in c3d/)."""
+def test_every_obp_c3d_pitch_imports_as_that_pitchers_pitch(obp_dir):
+    """All twelve pitchers' fastballs in ../shared/data/obp (seven right-, four left-handed in c3d/), each against
+    OBP's own poi_metrics.csv values for the same pitch (capture.validate: like with like, docs/capture.md).
+
+    Asserted where the model reaches the goal: arm residuals, a trunk within the rate bound, the captured
+    thorax's own axial velocity (so the thorax and its definition are OBP's), elbow extension, and the two
+    moments with the arm at the pitcher's body mass. The goals it misses (the model trunk's torso velocity on
+    two pitches, shoulder internal rotation velocity) are in the validation table with their ratios.
+    """
     pytest.importorskip("ezc3d")
+    from jaxpitch.capture import validate
+
     files = sorted((obp_dir / "c3d").glob("*.c3d")) + sorted(obp_dir.glob("*.c3d"))
     if len(files) < 2:
         pytest.skip(f"the OBP C3D pitches are not in {obp_dir / 'c3d'}")
-    with open(obp_dir / "poi_metrics.csv", newline="") as f:
-        lab = {r["session_pitch"]: r for r in csv.DictReader(f)}
-    hands, ratios = {}, {}
+    rows = []
     for path in files:
-        motion, rep = capture.load_motion(path, return_fit=True)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", capture.CaptureWarning)
+            motion, rep = capture.load_motion(path, return_fit=True)
+        assert not [w for w in caught if "trunk rotation rate" in str(w.message)], path.name
         assert motion.q.shape == (presets.N_SAMPLES, 12), path.name
         for k in ("shoulder", "elbow", "wrist", "hand"):
             assert rep.residual_rms[k] < ARM_RMS_TOL, (path.name, k, rep.residual_rms)
-        hands[path.name] = rep.handedness
-        # like with like: OBP's peak elbow extension velocity of this pitch (its session_pitch is <session>_1,
-        # ../shared/data/obp/README.md) against the fit's peak -d theta8/dt up to the release
-        t = np.asarray(motion.t)
-        qd, _ = derivatives(np.asarray(motion.q), float(t[1] - t[0]))
-        upto = t <= rep.release_time - rep.window_start + 1e-9
-        ours = float(np.max(-np.degrees(qd[upto, 8])))
-        ratios[path.name] = ours / float(lab[f"{int(path.name.split('_')[1])}_1"]["max_elbow_extension_velo"])
-    assert sorted(hands.values()).count("left") >= 4, hands  # the left-handers are detected, mirrored and fitted
-    assert all(abs(r - 1.0) <= ELBOW_EXTENSION_RTOL for r in ratios.values()), ratios
+        _assert_trunk_follows_the_thorax(motion, rep)
+        rows.append(validate.validation_row(rep, motion) | {"hand": rep.handedness})
+    assert [r["hand"] for r in rows].count("left") >= 4, rows  # the left-handers are detected, mirrored and fitted
+    for r in rows:
+        name = r["source"]
+        assert r["peak_trunk_rate_deg_s"] < capture.common.TRUNK_RATE_LIMIT_DEG_S, name
+        assert abs(r["capture_torso_velo"] / r["max_torso_rotational_velo_obp"] - 1) <= CAPTURE_TORSO_RTOL, name
+        assert abs(r["max_elbow_extension_velo_ratio"] - 1) <= ELBOW_EXTENSION_RTOL, (name, r)
+        for k in validate.MOMENTS:
+            assert abs(r[f"{k}_mass_scaled_ratio"] - 1) <= MOMENT_RTOL, (name, k, r[f"{k}_mass_scaled_ratio"])
+            assert r[f"{k}_ratio"] < r[f"{k}_mass_scaled_ratio"]  # every OBP pitcher is heavier than Table 1's arm
 
 
 # ---------------------------------------------------------------------------
@@ -525,6 +556,34 @@ def test_cli_prints_fit_and_writes_plot(tmp_path, good_csv, capsys):
     png = out / "import_fit.png"
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert capture.load_motion(out / "motion_q.csv").q.shape == (presets.N_SAMPLES, 12)
+
+
+def test_cli_imports_every_pitch_of_a_folder_with_progress_and_a_validation_table(tmp_path, good_csv, capsys):
+    """A folder: each joint-centre CSV's every pitch (not its sidecars), one progress line each, validation.csv
+    with one row per pitch; an OBP-less pitch gets NaN ratios, not an invented reference. An empty folder
+    is one named error."""
+    import csv as csv_module
+
+    from jaxpitch.jobs import import_capture
+
+    folder = tmp_path / "captures"
+    folder.mkdir()
+    rows = _csv_rows(good_csv)
+    _write_rows(folder / "two.csv", rows + [["s_2"] + r[1:] for r in rows[1:]])
+    (folder / "metadata.csv").write_text("session_pitch,session_mass_kg\ns_1,80\n")  # a sidecar, not a pitch
+    out = tmp_path / "out"
+    assert import_capture.main([str(folder), "--out", str(out), "--no-filter"]) == 0
+    stdout = capsys.readouterr().out
+    assert "[1/2] two.csv pitch" in stdout and "[2/2] two.csv pitch s_2" in stdout and "ETA" in stdout, stdout
+    with open(out / "validation.csv", newline="") as f:
+        table = list(csv_module.DictReader(f))
+    assert [r["session_pitch"] for r in table] == [rows[1][0], "s_2"]
+    assert all(r["max_elbow_extension_velo_ratio"] == "nan" for r in table)
+    assert (out / "validation.md").is_file() and (out / "validation.png").read_bytes()[:4] == b"\x89PNG"
+    empty = tmp_path / "nothing"
+    empty.mkdir()
+    with pytest.raises(capture.CaptureError, match="nothing: a folder with no C3D file and no joint-centre CSV"):
+        import_capture.run(import_capture._parser().parse_args([str(empty), "--out", str(tmp_path / "o2")]))
 
 
 # ---------------------------------------------------------------------------
@@ -634,7 +693,7 @@ def test_cli_errors_exit_2_in_cli_terms(tmp_path, good_csv):
 
     root = pathlib.Path(__file__).resolve().parents[1]
     two = _write_rows(tmp_path / "two.csv", _csv_rows(good_csv) + [["s_2"] + r[1:] for r in _csv_rows(good_csv)[1:]])
-    for args, needle in (((two,), "--pitch ID"), ((good_csv, "--pronation", "nan"), "--pronation DEG"),
+    for args, needle in (((two, "--pitch", "s_9"), "'s_9'"), ((good_csv, "--pronation", "nan"), "--pronation DEG"),
                          ((good_csv, "--window", "1"), "--window"), ((good_csv, "--stature", "x"), "--stature")):
         res = _cli(*args, "--out", tmp_path / "o", cwd=root)
         err = res.stderr.strip()

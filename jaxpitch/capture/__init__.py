@@ -4,7 +4,8 @@ File I/O and fitting; the core never imports this package. Its modules, one conc
 :mod:`~jaxpitch.capture.common` (constants, errors, the fit report), :mod:`~jaxpitch.capture.filters`
 (low-pass filter, sample checks), :mod:`~jaxpitch.capture.readers` (the three file kinds),
 :mod:`~jaxpitch.capture.scaling` (subject scaling), :mod:`~jaxpitch.capture.fit` (inverse
-kinematics, on :func:`jaxpitch.kinematics.chain`) and :mod:`~jaxpitch.capture.load` (:func:`load_motion`).
+kinematics, on :func:`jaxpitch.kinematics.chain`), :mod:`~jaxpitch.capture.load` (:func:`load_motion`)
+and :mod:`~jaxpitch.capture.validate` (an import against OBP's own values for the pitch).
 The constants are re-exported here to be read; each module binds its own copy, so an
 experiment that changes one (``LIMIT_WEIGHT``) sets it in the module that uses it
 (``jaxpitch.capture.fit``). One entry point,
@@ -58,9 +59,12 @@ Pipeline for joint centres (landmarks, C3D):
    the geometric Jacobian, jitted; a vmapped multi-start (192 starts, in stages
    trunk / arm / wrist / all) for the first frame, then a ``lax.scan`` that warm
    starts each frame from the extrapolation of the previous two. Angles are
-   continuous in time (unwrapped). With the glove shoulder in the data a
-   trunk-facing hinge keeps every frame on the anatomical trunk branch
-   (``FACING_WEIGHT``; :func:`_lm`).
+   continuous in time (unwrapped). With thorax markers (C3D C7, CLAV, T10,
+   STRN; OBP's thorax_prox/dist/ap) theta3, theta4 follow the thorax's heading
+   and forward tilt (``THORAX_WEIGHT``) and the hip is not fitted; with the
+   epicondyles (C3D) the elbow axis is pulled onto them (``EPICONDYLE_WEIGHT``).
+   Without a thorax, a trunk-facing hinge keeps every frame on the anatomical
+   trunk branch (``FACING_WEIGHT``; :func:`_lm`). docs/capture.md.
 7. Checks: joint centres jumping faster than ``MAX_POINT_SPEED``, arm residuals
    above ``RESIDUAL_WARNING``, angles outside the joint ranges, a trunk facing
    away from the chest: :class:`CaptureWarning` naming the frames. Every
@@ -91,6 +95,7 @@ from __future__ import annotations
 from jaxpitch.capture.common import (  # noqa: F401
     JOINT_CENTRES, OBP_COLUMNS, PAPER_WINDOW, DEFAULT_FILTER_HZ, DEFAULT_PRONATION, DEFAULT_WEIGHTS,
     FACING_WEIGHT, FACING_MIN_COS, LIMIT_WEIGHT, PRONATION_PRIOR_WEIGHT, PLAUSIBLE_LENGTHS,
+    THORAX_WEIGHT, THORAX_FIT_WEIGHTS, EPICONDYLE_WEIGHT, TRUNK_RATE_LIMIT_DEG_S,
     TRUNK_REACH_MARGIN, RAB_SHOULDER_FRACTION, HAND_MARKER_DEPTH, CaptureError, CaptureWarning,
     MAX_POINT_SPEED, RESIDUAL_WARNING, RANGE_WARNING_DEG, PLAUSIBLE_STATURE, FitReport,
 )
@@ -98,10 +103,10 @@ from jaxpitch.capture.filters import (  # noqa: F401
     lowpass, butter2_coefficients, release_by_rule,
 )
 from jaxpitch.capture.readers import (  # noqa: F401
-    c3d_joint_centres, save_motion_csv,
+    c3d_joint_centres, c3d_thorax, thorax_axes, save_motion_csv,
 )
 from jaxpitch.capture.scaling import (  # noqa: F401
-    subject_arm,
+    subject_arm, trunk_rotations,
 )
 from jaxpitch.capture.fit import (  # noqa: F401
     fit_joint_centres, model_points,
@@ -111,7 +116,8 @@ from jaxpitch.capture.load import (  # noqa: F401
 )
 
 __all__ = [
-    "CaptureError", "CaptureWarning", "DEFAULT_FILTER_HZ", "DEFAULT_PRONATION", "DEFAULT_WEIGHTS",
+    "CaptureError", "CaptureWarning", "DEFAULT_FILTER_HZ", "EPICONDYLE_WEIGHT", "THORAX_FIT_WEIGHTS",
+    "THORAX_WEIGHT", "TRUNK_RATE_LIMIT_DEG_S", "c3d_thorax", "thorax_axes", "trunk_rotations", "DEFAULT_PRONATION", "DEFAULT_WEIGHTS",
     "FACING_MIN_COS", "FACING_WEIGHT", "FitReport", "HAND_MARKER_DEPTH", "JOINT_ANGLE_MAP", "JOINT_CENTRES",
     "LIMIT_WEIGHT", "MAX_POINT_SPEED", "OBP_COLUMNS", "PAPER_WINDOW", "PLAUSIBLE_LENGTHS",
     "PLAUSIBLE_STATURE", "PRONATION_PRIOR_WEIGHT", "RAB_SHOULDER_FRACTION", "RANGE_WARNING_DEG",

@@ -37,6 +37,21 @@ FACING_WEIGHT = 1.0
 #: The hinge acts once the cosine between the trunk's glove-side axis and the direction to
 #: the captured glove shoulder falls below this.
 FACING_MIN_COS = 0.2
+#: Weights of a fit whose trunk follows the captured thorax (a file with thorax markers): the trunk's
+#: rotations come from the thorax, its translations from the shoulder, and the lead hip, which a
+#: rigid trunk cannot keep below a thorax that turns, flexes and tilts sideways ahead of the pelvis
+#: (OBP 1729_1: 58 cm off at release), no longer pulls the trunk off the thorax: its residual is
+#: reported, not fitted.
+THORAX_FIT_WEIGHTS = {"hip": 0.0, "shoulder": 1.0, "elbow": 1.0, "wrist": 1.0, "hand": 1.0}
+#: Weight of the thorax alignment [m/rad]: theta3, theta4 are pulled to the captured thorax's heading
+#: and forward tilt, so 1 deg off costs as much as 1.7 cm of residual; with the hip unweighted
+#: (THORAX_FIT_WEIGHTS) nothing else moves them, and the trunk follows the thorax.
+THORAX_WEIGHT = 1.0
+#: Weight of the epicondyle axis [m per unit of axis difference]: the elbow's flexion axis is pulled
+#: onto the captured medial -> lateral epicondyle line (C3D RMELB -> RELB), 10 deg off costing as much
+#: as 1.7 cm of residual; it fixes the humerus's rotation about its long axis when the elbow is
+#: nearly straight and the wrist no longer shows it.
+EPICONDYLE_WEIGHT = 0.03
 #: Peak trunk rotation rate above which a fit is flagged [deg/s]: 1.5 x the fastest of OBP's 411
 #: fastballs (poi_metrics.csv max_torso_rotational_velo: 848-1383 deg/s, median 1050), the margin for
 #: the rigid two-rotation trunk standing in for the thorax.
@@ -111,6 +126,8 @@ class FitReport:
       warnings: the :class:`CaptureWarning` messages issued during the import.
       angles: for an OBP joint-centre file with OBP's joint-angle file beside it,
         :func:`compare_joint_angles` (fitted vs OBP angles); else None.
+      thorax: the captured thorax's glove-side and long axes on the grid (N, 2, 3), right-handed
+        (mirrored for a left-hander), when the file has thorax markers; else None.
     """
 
     residual_rms: dict
@@ -134,3 +151,4 @@ class FitReport:
     assumed: dict = dataclasses.field(default_factory=dict)
     warnings: tuple = ()
     angles: dict | None = None
+    thorax: np.ndarray | None = None

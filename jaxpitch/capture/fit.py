@@ -13,8 +13,9 @@ import numpy as np
 from jaxpitch import kinematics
 from jaxpitch.capture.common import (
     DEFAULT_PRONATION, DEFAULT_WEIGHTS, FACING_MIN_COS, FACING_WEIGHT, JOINT_CENTRES, LIMIT_WEIGHT,
-    PRONATION_PRIOR_WEIGHT, _LIMIT_HI, _LIMIT_LO, _REVOLUTE,
+    EPICONDYLE_WEIGHT, PRONATION_PRIOR_WEIGHT, THORAX_WEIGHT, _LIMIT_HI, _LIMIT_LO, _REVOLUTE,
 )
+from jaxpitch.capture.scaling import trunk_rotations
 from jaxpitch.model import PRISMATIC, ArmModel
 
 
@@ -63,8 +64,25 @@ def _trunk_y(arm, q):
     return _frames_rh(arm, q)[0][4][:, 1]
 
 
-def _lm(arm, hand_point, meas, wpts, pron, mask, q0, n_iter, facing=None):
-    """Levenberg-Marquardt on one frame: min |w (p(q) - meas)|^2 + (w_p (q9 - pron))^2 [+ facing].
+def _elbow_axis(arm, q):
+    """The world axis of the elbow's flexion joint (theta8) (3,) for one q (12,)."""
+    return _frames_rh(arm, q)[2][8]
+
+
+def _wrap_angle(x):
+    return jnp.arctan2(jnp.sin(x), jnp.cos(x))
+
+
+def _lm(arm, hand_point, meas, wpts, pron, mask, q0, n_iter, facing=None, thorax=None, elbow=None):
+    """Levenberg-Marquardt on one frame: min |w (p(q) - meas)|^2 + (w_p (q9 - pron))^2 [+ facing, thorax, elbow].
+
+    With ``thorax`` (theta3, theta4 of the captured thorax (2,), :func:`trunk_rotations`, and a
+    flag (3,): [theta3, theta4, 1], or zeros), the residual also holds THORAX_WEIGHT (theta3 -
+    theta3_thorax, theta4 - theta4_thorax), wrapped: the trunk's two rotations follow the thorax
+    and the translations place the shoulder. With ``elbow`` (the unit medial -> lateral
+    epicondyle axis times the model's sense of theta8's axis (3,), or zeros), EPICONDYLE_WEIGHT
+    (w8(q) - elbow) sets the humerus's rotation about its long axis from the epicondyles, which
+    the joint centres leave ill-determined when the elbow is nearly straight.
 
     With ``facing`` (a unit vector towards the captured glove shoulder, or zeros),
     hinges at the joint limits of theta5-8 (LIMIT_WEIGHT, RANGE_WARNING_DEG outside the
@@ -84,6 +102,13 @@ def _lm(arm, hand_point, meas, wpts, pron, mask, q0, n_iter, facing=None):
     if facing is None:
         facing = jnp.zeros(3, q0.dtype)
     wf = FACING_WEIGHT * (jnp.linalg.norm(facing) > 0)
+    if thorax is None:
+        thorax = jnp.zeros(3, q0.dtype)
+    if elbow is None:
+        elbow = jnp.zeros(3, q0.dtype)
+    wt = THORAX_WEIGHT * thorax[2]
+    we = EPICONDYLE_WEIGHT * (jnp.linalg.norm(elbow) > 0)
+    trunk_rows = wt * jnp.zeros((2, 12), q0.dtype).at[0, 3].set(1.0).at[1, 4].set(1.0)
 
     def evaluate(q):
         p, jp = _points_and_jacobian(arm, hand_point, q)
@@ -95,10 +120,13 @@ def _lm(arm, hand_point, meas, wpts, pron, mask, q0, n_iter, facing=None):
         rl = LIMIT_WEIGHT * (jnp.where(below, q[5:9] - _LIMIT_LO, 0.0) + jnp.where(above, q[5:9] - _LIMIT_HI, 0.0))
         jl = LIMIT_WEIGHT * jnp.zeros((4, 12), q.dtype).at[jnp.arange(4), jnp.arange(5, 9)].set(
             jnp.where(below | above, 1.0, 0.0))
+        rt = wt * _wrap_angle(q[3:5] - thorax[:2])
+        re = we * (_elbow_axis(arm, q) - elbow)
+        je = we * jax.jacfwd(lambda qq: _elbow_axis(arm, qq))(q)  # (3, 12)
         r = jnp.concatenate([((p - meas) * wpts[:, None]).reshape(-1), (PRONATION_PRIOR_WEIGHT * (q[9] - pron))[None],
-                             rf[None], rl])
+                             rf[None], rl, rt, re])
         jac = jnp.concatenate([(jp * wpts[:, None, None]).reshape(15, 12), prior_row[None],
-                               (wf * jnp.where(away, dcos, 0.0))[None], jl], axis=0)
+                               (wf * jnp.where(away, dcos, 0.0))[None], jl, trunk_rows, je], axis=0)
         jac = jac * mask[None, :]
         return 0.5 * jnp.dot(r, r), jac.T @ jac, jac.T @ r
 
@@ -173,17 +201,18 @@ def _stage_tables():
 _STAGES = _stage_tables()
 
 
-def _first_frame(arm, hand_point, meas, weights, pron, facing):
+def _first_frame(arm, hand_point, meas, weights, pron, facing, thorax, elbow):
     """Multi-start fit of one frame (vmapped), in the stages of :func:`_stage_tables`."""
     dtype = meas.dtype
     wpts, masks, resets, grids, facing_w = (jnp.asarray(a, dtype) for a in _STAGES)
     wpts = wpts * weights[None]
-    lm = jax.vmap(_lm, in_axes=(None, None, None, None, None, None, 0, None))
+    lm = jax.vmap(lambda *a: _lm(*a[:-2], thorax=a[-2], elbow=a[-1]),
+                  in_axes=(None, None, None, None, None, None, 0, None, None, None, None))
     q_init = jnp.zeros(12, dtype).at[:3].set(meas[0]).at[9].set(pron)
 
     def stage(i, q):
         starts = jnp.where(resets[i][None] > 0, grids[i], q[None])
-        qs, cs = lm(arm, hand_point, meas, wpts[i], pron, masks[i], starts, 40)
+        qs, cs = lm(arm, hand_point, meas, wpts[i], pron, masks[i], starts, 40, None, thorax, elbow)
         trunk_y = jax.vmap(lambda qq: _frames_rh(arm, qq)[0][4][:, 1])(qs)
         secondary = jax.vmap(_range_penalty)(qs) - facing_w[i] * (trunk_y @ facing)
         cmin = jnp.min(cs)
@@ -194,7 +223,7 @@ def _first_frame(arm, hand_point, meas, weights, pron, facing):
 
 
 @jax.jit
-def _fit_sequence(arm, hand_point, meas, weights, pron, facing, has_facing):
+def _fit_sequence(arm, hand_point, meas, weights, pron, facing, has_facing, thorax, elbow):
     """IK of every frame (N, 5, 3) -> (q (N, 12), cost (N,)), continuous in time.
 
     Frame 0 by the vmapped multi-start; then a ``lax.scan`` warm-starts each
@@ -204,20 +233,20 @@ def _fit_sequence(arm, hand_point, meas, weights, pron, facing, has_facing):
     further polish is done).
     """
     ones_m = jnp.ones(12, meas.dtype)
-    q0 = _first_frame(arm, hand_point, meas[0], weights, pron, facing[0])
+    q0 = _first_frame(arm, hand_point, meas[0], weights, pron, facing[0], thorax[0], elbow[0])
 
     def step(carry, xs):
-        m, f = xs
+        m, f, th, el = xs
         q1, q2 = carry
-        q, cost = _lm(arm, hand_point, m, weights, pron, ones_m, 2.0 * q1 - q2, 10, f * has_facing)
+        q, cost = _lm(arm, hand_point, m, weights, pron, ones_m, 2.0 * q1 - q2, 10, f * has_facing, th, el)
         return (q, q1), (q, cost)
 
-    _, out = jax.lax.scan(step, (q0, q0), (meas, facing))
+    _, out = jax.lax.scan(step, (q0, q0), (meas, facing, thorax, elbow))
     return out
 
 
 def fit_joint_centres(arm: ArmModel, hand_point, points, *, pronation: float = DEFAULT_PRONATION,
-                      weights=None, facing=None) -> tuple[np.ndarray, np.ndarray]:
+                      weights=None, facing=None, thorax=None, epicondyles=None) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares inverse kinematics of the 12-DOF chain to joint centres.
 
     Minimises, frame by frame, sum_j (w_j |p_j(q) - m_j|)^2 + (0.01 m/rad (q9 - pronation))^2
@@ -235,6 +264,12 @@ def fit_joint_centres(arm: ArmModel, hand_point, points, *, pronation: float = D
         (FACING_WEIGHT), which keeps the fit on the anatomical trunk branch; or
         one point (3,) used only to choose the branch at frame 0; None: world
         +x at frame 0 (the glove side leads towards the target early in the pitch).
+      thorax: the captured thorax's glove-side and long axes per frame (N, 2, 3), unit vectors
+        (:func:`jaxpitch.capture.readers.thorax_axes`): theta3, theta4 follow the closest heading
+        and forward tilt (:func:`jaxpitch.capture.scaling.trunk_rotations`, ``THORAX_WEIGHT``);
+        None: the trunk is placed by the hip and shoulder alone.
+      epicondyles: the medial -> lateral epicondyle direction per frame (N, 3) (right-handed):
+        the elbow's flexion axis is pulled onto it (``EPICONDYLE_WEIGHT``); None: not used.
     Returns:
       (q (N, 12) [m, rad] with revolute angles unwrapped (continuous in time),
       cost per frame (N,) [m^2]).
@@ -258,10 +293,37 @@ def fit_joint_centres(arm: ArmModel, hand_point, points, *, pronation: float = D
         u = f - pts[:, 1]
         u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
         has = jnp.asarray(1.0 if f.ndim == 2 and np.asarray(facing).ndim == 2 else 0.0, dtype)
-    q, cost = _fit_sequence(arm_r, jnp.asarray(hand_point, dtype), pts, wv, jnp.asarray(pronation, dtype), u, has)
+    n = pts.shape[0]
+    th = np.zeros((n, 3))
+    if thorax is not None:
+        if np.shape(thorax) != (n, 2, 3):
+            raise ValueError(f"thorax: expected shape ({n}, 2, 3) (per frame the unit glove-side and long axes), "
+                             f"got {np.shape(thorax)}")
+        th[:, :2], th[:, 2] = trunk_rotations(np.asarray(thorax, float)), 1.0
+    el = np.zeros((n, 3))
+    if epicondyles is not None:
+        e = np.asarray(epicondyles, float)
+        if e.shape != (n, 3):
+            raise ValueError(f"epicondyles: expected shape ({n}, 3) (per frame the medial -> lateral direction), "
+                             f"got {e.shape}")
+        el = elbow_axis_sense(arm_r) * e / np.linalg.norm(e, axis=-1, keepdims=True)
+    q, cost = _fit_sequence(arm_r, jnp.asarray(hand_point, dtype), pts, wv, jnp.asarray(pronation, dtype), u, has,
+                            jnp.asarray(th, dtype), jnp.asarray(el, dtype))
     q = np.array(q)
     q[:, _REVOLUTE] = np.unwrap(q[:, _REVOLUTE], axis=0)
     return q, np.asarray(cost)
+
+
+def elbow_axis_sense(arm: ArmModel) -> float:
+    """+1 if the model's theta8 axis points medial -> lateral (towards the lateral epicondyle), else -1.
+
+    For a right arm with the elbow flexed the lateral side is humerus (distal) x forearm (distal);
+    the model's D-H axis of theta8 has a fixed sense along it, read here at 90 deg elbow flexion.
+    """
+    q = jnp.zeros(12).at[8].set(jnp.pi / 2).at[6].set(0.3)
+    rot, pos, w, _ = _frames_rh(arm, q)
+    humerus, fore = pos[7] - pos[4], pos[11] - pos[7]
+    return float(jnp.sign(jnp.dot(w[8], jnp.cross(humerus, fore))))
 
 
 def model_points(arm: ArmModel, hand_point, q) -> dict:

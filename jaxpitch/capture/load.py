@@ -17,12 +17,12 @@ import numpy as np
 from jaxpitch import kinematics, presets
 from jaxpitch.capture.common import (
     CaptureError, CaptureWarning, DEFAULT_FILTER_HZ, DEFAULT_PRONATION, FitReport, JOINT_CENTRES,
-    OBP_COLUMNS, PAPER_WINDOW, PLAUSIBLE_STATURE, RANGE_WARNING_DEG, RESIDUAL_WARNING, TRUNK_RATE_LIMIT_DEG_S,
-    _REVOLUTE,
+    OBP_COLUMNS, PAPER_WINDOW, PLAUSIBLE_STATURE, RANGE_WARNING_DEG, RESIDUAL_WARNING, THORAX_FIT_WEIGHTS,
+    TRUNK_RATE_LIMIT_DEG_S, _REVOLUTE,
 )
 from jaxpitch.capture.filters import _ranges, lowpass, release_by_rule
 from jaxpitch.capture.fit import _frames_rh, fit_joint_centres, model_points
-from jaxpitch.capture.readers import _check_jumps, _column, _read_c3d, _read_csv, _read_landmarks, _read_q
+from jaxpitch.capture.readers import _check_jumps, _column, _read_c3d, _read_csv, _read_landmarks, _read_q, thorax_axes
 from jaxpitch.capture.scaling import subject_arm
 from jaxpitch.model import ArmModel, default_arm
 from jaxpitch.motion import Motion, natural_cubic_spline
@@ -310,10 +310,18 @@ def _load_motion(path, *, pitch, arm, kind, handedness, filter_hz, window, prona
     win = PAPER_WINDOW if window == "auto" else window
     t_abs, start = _grid_window(path, where, cap.t0, cap.fs, n, release, win, shift=window == "auto")
     series = dict(pts) if cap.facing is None else {**pts, "facing": cap.facing}
+    if cap.thorax is not None:
+        th = lowpass(cap.thorax.reshape(n, 9), cap.fs, fhz).reshape(n, 3, 3) if fhz else cap.thorax
+        series.update({f"thorax{j}": th[:, j] for j in range(3)})
+    if cap.epicondyles is not None:
+        series["epicondyles"] = lowpass(cap.epicondyles, cap.fs, fhz) if fhz else cap.epicondyles
     stacked = _spline_window(t_src, np.stack(list(series.values()), axis=1), t_abs)  # one spline solve
-    meas = {k: stacked[:, i] for i, k in enumerate(series) if k != "facing"}
+    names = list(series)
+    meas = {k: stacked[:, i] for i, k in enumerate(names) if k in JOINT_CENTRES}
+    thorax = (thorax_axes(np.stack([stacked[:, names.index(f"thorax{j}")] for j in range(3)], axis=1))
+              if cap.thorax is not None else None)
     if arm is None:
-        fit_arm, hand_point = subject_arm(meas, cap.stature, cap.handedness)
+        fit_arm, hand_point = subject_arm(meas, cap.stature, cap.handedness, thorax=thorax)
         if "stature" not in assumed:
             assumed["stature"] = (float(fit_arm.stature), "estimated from the upper arm + forearm (de Leva ratios); "
                                   "pass stature= (CLI: --stature M) if known")
@@ -323,8 +331,16 @@ def _load_motion(path, *, pitch, arm, kind, handedness, filter_hz, window, prona
         axis = np.asarray(arm.hand_end) / np.linalg.norm(np.asarray(arm.hand_end))
         hand_point = wh * axis
     stack = np.stack([meas[k] for k in JOINT_CENTRES], axis=1)
-    facing = stacked[:, -1] if cap.facing is not None else None
-    q, _ = fit_joint_centres(fit_arm, hand_point, stack, pronation=pronation, weights=weights, facing=facing)
+    facing = stacked[:, names.index("facing")] if cap.facing is not None else None
+    if weights is None and thorax is not None:
+        weights = THORAX_FIT_WEIGHTS
+    epicondyles = None
+    if cap.epicondyles is not None:  # its part normal to the humerus: the model's elbow axis has no carrying angle
+        e, hum = stacked[:, names.index("epicondyles")], meas["elbow"] - meas["shoulder"]
+        hum = hum / np.linalg.norm(hum, axis=-1, keepdims=True)
+        epicondyles = e - np.sum(e * hum, axis=-1, keepdims=True) * hum
+    q, _ = fit_joint_centres(fit_arm, hand_point, stack, pronation=pronation, weights=weights, facing=facing,
+                             thorax=thorax, epicondyles=epicondyles)
     t = presets.TIME_STEP * np.arange(t_abs.size)
     motion = Motion(t=jnp.asarray(t), q=jnp.asarray(q))
     _check_fit(path, where, fit_arm, hand_point, q, stack, t, facing)
@@ -352,6 +368,7 @@ def _load_motion(path, *, pitch, arm, kind, handedness, filter_hz, window, prona
         assumed=assumed,
         angles=(compare_joint_angles(angle_file, cap.pitch, t_abs, q)
                 if angle_file is not None and cap.pitch is not None and cap.handedness == "right" else None),
+        thorax=thorax,
     )
     return motion, report
 

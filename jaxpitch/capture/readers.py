@@ -37,6 +37,8 @@ class _Capture:
     pitch: str | None
     facing: np.ndarray | None = None  # opposite shoulder (N, 3), right-handed: trunk branch choice only
     sources: dict = dataclasses.field(default_factory=dict)  # where stature / handedness came from
+    thorax: np.ndarray | None = None  # (N, 3, 3) [m] thorax_points: proximal, distal, throwing-side point
+    epicondyles: np.ndarray | None = None  # (N, 3) [m] medial -> lateral epicondyle vector, right-handed
 
 
 def _read_csv(path):
@@ -126,6 +128,15 @@ def _check_jumps(path, pts: dict, fs: float, where: str = ""):
     return out
 
 
+def pitch_ids(path) -> list:
+    """The ``session_pitch`` ids of a joint-centre CSV, in file order ([] without that column)."""
+    header, rows = _read_csv(pathlib.Path(path))
+    if "session_pitch" not in header:
+        return []
+    ip = header.index("session_pitch")
+    return list(dict.fromkeys(r[ip].strip() for r in rows if ip < len(r) and r[ip].strip()))
+
+
 def _read_landmarks(path: pathlib.Path, pitch, handedness):
     header, rows = _read_csv(path)
     required = ["time"] + [f"{OBP_COLUMNS[j]}_{c}" for j in JOINT_CENTRES for c in "xyz"]
@@ -181,6 +192,19 @@ def _read_landmarks(path: pathlib.Path, pitch, handedness):
     if all(f"glove_shoulder_jc_{c}" in header for c in "xyz"):
         g = np.stack([_column(path, header, rows, f"glove_shoulder_jc_{c}", where) for c in "xyz"], axis=1)
         facing = g if np.all(np.isfinite(g)) else None
+    thorax = None
+    names = ("thorax_prox", "thorax_dist", "thorax_ap")
+    if all(f"{n}_{c}" in header for n in names for c in "xyz"):
+        th = np.stack([np.stack([_column(path, header, rows, f"{n}_{c}", where) for c in "xyz"], axis=1)
+                       for n in names], axis=1)
+        thorax = th if np.all(np.isfinite(th)) else None
+    if thorax is not None and facing is not None:
+        # OBP's thorax_ap lies 0.1 m from thorax_prox along the thorax's medio-lateral axis; which side is
+        # a convention, so it is turned to the throwing side (away from the glove shoulder) here.
+        lateral = thorax[:, 2] - thorax[:, 0]
+        if np.median(np.sum(lateral * (pts["shoulder"] - facing), axis=-1)) < 0:
+            thorax = thorax.copy()
+            thorax[:, 2] = thorax[:, 0] - lateral
     stature, stature_file = _sidecar(path, "metadata.csv", pitch, "session_height_m")
     try:
         stature = float(stature) if stature is not None else None
@@ -212,7 +236,8 @@ def _read_landmarks(path: pathlib.Path, pitch, handedness):
     if handedness == "left":
         pts = {k: v * np.array([1.0, -1.0, 1.0]) for k, v in pts.items()}
         facing = None if facing is None else facing * np.array([1.0, -1.0, 1.0])
-    return _Capture(t0, fs, pts, release, source, stature, handedness, pitch, facing, sources)
+        thorax = None if thorax is None else thorax * np.array([1.0, -1.0, 1.0])
+    return _Capture(t0, fs, pts, release, source, stature, handedness, pitch, facing, sources, thorax)
 
 
 def _import_ezc3d():
@@ -324,6 +349,38 @@ def c3d_joint_centres(markers: dict) -> dict:
     pd = np.linalg.norm(depth_vec, axis=-1, keepdims=True)
     hip = mid_asis + (-0.24 * pd - 0.0099) * x + (-0.30 * pw - 0.0109) * y - (0.33 * pw + 0.0073) * z
     return {"hip": hip, "shoulder": shoulder, "elbow": elbow, "wrist": wrist, "hand": hand}
+
+
+def c3d_thorax(markers: dict) -> np.ndarray:
+    """The thorax's three points (N, 3, 3) [m] of a RIGHT-handed thrower from Plug-in-Gait markers.
+
+    Proximal mid(C7, CLAV), distal mid(T10, STRN) (ISB: Wu et al. 2005, J. Biomech. 38:981-992,
+    with CLAV for IJ, STRN for PX and T10 for T8, as Plug-in-Gait places them), and a point 0.1 m
+    from the proximal one along the thorax's medio-lateral axis towards the throwing (right) side,
+    normal to the plane of C7, CLAV and the distal point: the same three points as OBP's
+    ``thorax_prox``, ``thorax_dist`` and ``thorax_ap`` columns (see :func:`thorax_axes`).
+    """
+    m = markers
+    prox, dist = 0.5 * (m["C7"] + m["CLAV"]), 0.5 * (m["T10"] + m["STRN"])
+    right = np.cross(m["CLAV"] - m["C7"], prox - dist)  # forward x up = right, in a right-handed world
+    right = right / np.linalg.norm(right, axis=-1, keepdims=True)
+    return np.stack([prox, dist, prox + 0.1 * right], axis=1)
+
+
+def thorax_axes(thorax: np.ndarray) -> np.ndarray:
+    """The thorax's glove-side (+y) and long (+z, up) axes (N, 2, 3) from its three points (N, 3, 3).
+
+    The model's trunk frame has x forwards, y to the glove side, z up (docs/model.md); the
+    thorax's: z from the distal to the proximal point, y from the throwing-side point to the
+    proximal one, made normal to z (ISB thorax, Wu et al. 2005, with its z renamed y).
+    """
+    prox, dist, side = thorax[:, 0], thorax[:, 1], thorax[:, 2]
+    z = prox - dist
+    z = z / np.linalg.norm(z, axis=-1, keepdims=True)
+    y = prox - side
+    y = y - np.sum(y * z, axis=-1, keepdims=True) * z
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([y, z], axis=1)
 
 
 def _c3d_declared_frames(path: pathlib.Path):
@@ -439,7 +496,8 @@ def _read_c3d(path: pathlib.Path, handedness):
     if mm:
         stature = int(mm.group(1)) * 0.0254
         sources["stature"] = "the OBP file name (height in inches)"
-    return _Capture(0.0, fs, jc, None, None, stature, handedness, None, raw["LSHO"], sources)
+    return _Capture(0.0, fs, jc, None, None, stature, handedness, None, raw["LSHO"], sources, c3d_thorax(raw),
+                    raw["RELB"] - raw["RMELB"])
 
 
 def _read_q(path: pathlib.Path):

@@ -1,11 +1,16 @@
 """Import a captured pitch (OBP joint-centre CSV, C3D markers or q CSV) and check the fit.
 
     python -m experiments.import_capture FILE [--pitch ID] [--out DIR] [options]
+    python -m experiments.import_capture FOLDER_OR_FILE [FOLDER_OR_FILE ...] [--out DIR]
 
-Prints the RMS fit residual per joint centre, the release time (the file's and the
-paper's rule on the fitted motion) and the ball-centre and hand-end speeds at
+One pitch: prints the RMS fit residual per joint centre, the release time (the file's
+and the paper's rule on the fitted motion) and the ball-centre and hand-end speeds at
 release; writes DIR/import_fit.png: fitted versus measured joint centres (x, y, z)
 over time. With --save-q also DIR/motion_q.csv (the imported motion, a q CSV).
+Several pitches (a folder: its *.c3d files and joint-centre CSVs, every pitch of a
+CSV without --pitch): one progress line each, then DIR/validation.csv, validation.md
+and validation.png: each pitch against OBP's own poi_metrics.csv values for it
+(:mod:`jaxpitch.capture.validate`). A single OBP pitch gets the same three files.
 Every default the import assumed (stature, handedness, window, filter, pronation) is
 printed with where it came from; suspicious frames (outliers, large residuals,
 non-anatomical angles, a trunk facing away from the chest) are printed as warnings.
@@ -19,6 +24,7 @@ import argparse
 import math
 import pathlib
 import sys
+import time
 
 import jax
 
@@ -42,8 +48,9 @@ def _parser() -> argparse.ArgumentParser:
         description="Import a captured pitch into the 12-DOF model (jaxpitch.capture.load_motion) and "
                     "report the fit.",
     )
-    p.add_argument("file", metavar="FILE", help="joint-centre CSV (OBP landmarks), C3D marker file or q CSV "
-                   "(time, theta0..theta11 in m and rad)")
+    p.add_argument("file", metavar="FILE", nargs="+", help="joint-centre CSV (OBP landmarks), C3D marker file or "
+                   "q CSV (time, theta0..theta11 in m and rad); or a folder of them, or several: each pitch is "
+                   "imported and checked against OBP's poi_metrics.csv (validation.csv/.md/.png)")
     p.add_argument("--pitch", metavar="ID", default=None,
                    help="pitch id (session_pitch) in a CSV holding several pitches, e.g. 1031_2")
     p.add_argument("--out", metavar="DIR", default="results/import_capture",
@@ -116,12 +123,49 @@ def plot_fit(report, path: pathlib.Path) -> None:
     plt.close(fig)
 
 
+def _inputs(paths, pitch):
+    """(file, pitch) pairs from the command line: folders expand to their C3D files and joint-centre
+    CSVs (sorted; OBP's sidecars and joint-angle files are not pitches), and a joint-centre CSV with
+    several pitches gives each of them unless --pitch chooses one."""
+    from jaxpitch.capture import CaptureError  # noqa: PLC0415
+    from jaxpitch.capture.load import _kind_of  # noqa: PLC0415
+    from jaxpitch.capture.readers import pitch_ids  # noqa: PLC0415
+
+    out = []
+    for arg in paths:
+        path = pathlib.Path(arg)
+        if path.is_dir():
+            found = []
+            for f in sorted(path.iterdir()):
+                if f.suffix.lower() == ".c3d":
+                    found.append(f)
+                elif f.suffix.lower() == ".csv":
+                    try:
+                        if _kind_of(f) == "landmarks":
+                            found.append(f)
+                    except CaptureError:
+                        continue  # metadata, poi_metrics, joint angles: not a pitch
+            if not found:
+                raise CaptureError(f"{path}: a folder with no C3D file and no joint-centre CSV in it")
+        else:
+            found = [path]
+        for f in found:
+            ids = []
+            if pitch is None and f.suffix.lower() == ".csv" and f.is_file():
+                try:
+                    ids = pitch_ids(f) if _kind_of(f) == "landmarks" else []
+                except CaptureError:
+                    ids = []  # load_motion names the problem, as for one file
+            out += [(f, i) for i in ids] if len(ids) > 1 else [(f, pitch)]
+    return out
+
+
 def run(args) -> int:
-    from jaxpitch import capture  # noqa: PLC0415
+    from jaxpitch.capture import validate  # noqa: PLC0415
 
     check_out_folder(args.out)  # a file or a read-only folder in the way, named (mkdir says '[Errno 17] File exists')
     filter_hz = None if args.no_filter else ("auto" if args.filter_hz is None else args.filter_hz)
-    kwargs = dict(pitch=args.pitch, kind=args.kind, handedness=args.handedness, filter_hz=filter_hz,
+    kwargs = dict(kind=args.kind, handedness=args.handedness, filter_hz=filter_hz,
                   window="auto" if args.window is None else tuple(args.window), return_fit=True)
     if args.pronation is not None:
         kwargs["pronation"] = math.radians(args.pronation)
@@ -130,7 +174,55 @@ def run(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     hold_output(out)  # one run per folder until the job ends, taken before the fit's work
-    motion, rep = capture.load_motion(args.file, **kwargs)
+    inputs = _inputs(args.file, args.pitch)
+    if len(inputs) == 1:
+        motion, rep = _import_one(inputs[0], kwargs, out, args.save_q)
+        rows = [validate.validation_row(rep, motion)] if rep.kind != "q" and _has_obp(rep) else []
+    else:
+        if args.save_q:
+            raise ValueError("--save-q: only with one pitch (it writes DIR/motion_q.csv)")
+        rows, t0 = [], time.monotonic()
+        for k, (f, pitch) in enumerate(inputs):
+            import warnings  # noqa: PLC0415
+
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", validate.CaptureWarning)
+                motion, rep = _load(f, pitch, kwargs)
+            rows.append(validate.validation_row(rep, motion))
+            r = rows[-1]
+            left = (time.monotonic() - t0) / (k + 1) * (len(inputs) - k - 1)
+            log.info(f"[{k + 1}/{len(inputs)}] {f.name}" + (f" pitch {pitch}" if pitch else "")
+                     + f": arm RMS {r['arm_residual_rms_cm']:.2f} cm; model / OBP: " + ", ".join(
+                         f"{validate.SHORT[key]} {r[key + '_ratio']:.2f}" for key in validate.QUANTITIES)
+                     + f"; {len(caught)} warning(s); ETA {left:.0f} s")
+            for w in caught:
+                log.warning(f"  {w.message}")
+    if rows:
+        csv_path, md_path = validate.write_validation(rows, out)
+        validate.plot_validation(rows, out / "validation.png")
+        log.info(f"validation against OBP: {csv_path}, {md_path}, {out / 'validation.png'}")
+    return 0
+
+
+def _has_obp(rep) -> bool:
+    from jaxpitch.capture import validate  # noqa: PLC0415
+
+    poi = validate.poi_file_near(rep.source)
+    sp = validate.session_pitch_of(rep.source, rep.pitch)
+    return poi is not None and sp is not None and validate.obp_row(poi, sp) is not None
+
+
+def _load(f, pitch, kwargs):
+    from jaxpitch import capture  # noqa: PLC0415
+
+    return capture.load_motion(f, pitch=pitch, **kwargs)
+
+
+def _import_one(item, kwargs, out, save_q):
+    """One pitch, reported in full (the single-file behaviour)."""
+    from jaxpitch import capture  # noqa: PLC0415
+
+    motion, rep = _load(*item, kwargs)
     idx, ball_speed, hand_speed = capture.rule_release(rep.arm, motion)
     what = f"pitch {rep.pitch}, " if rep.pitch else ""
     filt = "unfiltered" if rep.filter_hz is None else f"low-pass {rep.filter_hz:g} Hz"
@@ -159,10 +251,10 @@ def run(args) -> int:
     png = out / "import_fit.png"
     plot_fit(rep, png)
     log.info(f"plot: {png}")
-    if args.save_q:
+    if save_q:
         capture.save_motion_csv(out / "motion_q.csv", motion)
         log.info(f"motion: {out / 'motion_q.csv'}")
-    return 0
+    return motion, rep
 
 
 def main(argv=None) -> int:
