@@ -318,12 +318,12 @@ BALL_MAP_INITIAL_MOTIONS = ("default", "1031_3")
 # --------------------------------------------------------------------------
 # Branches of the optima (jaxpitch/analysis.py, branch_distances / branch_labels; docs/model.md, "Branches")
 # --------------------------------------------------------------------------
-#: The ball whose optimum defines branch "A" [ours]: the paper's reference ball (its Graphs 1-3 and
-#: Table 3's first column). When a run lacks it, the first ball of the run takes its place.
+#: The ball whose optimum defines branch "A" [ours]: the paper's reference ball (its Graphs 1 to
+#: 3 are the baseball's case alone). When a run lacks it, the first ball of the run takes its place.
 BRANCH_REFERENCE_BALL = "baseball"
 #: Two optima share a branch label when their RMS distance over theta5..theta11 and all samples is at
 #: most this [rad] [ours]: twice the project's goal for a local adaptation (every optimum within
 #: 0.2 rad RMS of the initial motion), so that optima meeting that goal are within it of each other by
-#: the triangle inequality of the RMS norm and all get one label; distinct optima of the default run
-#: lie 0.8-1.0 rad RMS apart (docs/model.md, "Branches").
+#: the triangle inequality of the RMS norm and all get one label. In the default run the optima lie
+#: 0.17-0.38 rad RMS apart inside a branch and 0.61-0.99 rad between branches (docs/model.md, "Branches").
 BRANCH_RMS_THRESHOLD = 0.4

@@ -9,9 +9,10 @@ is argument parsing, progress and exit codes around these two calls::
 
 :func:`analyse` checks every returned motion against finite differences
 (:func:`jaxpitch.optimize.check_stationary`), computes the implicit sensitivities of the verified
-optima (:mod:`jaxpitch.sensitivity`), the torques, Table 3, the
-grouping (margin rule and rate rule), the pitch events against published ranges, the
-ball flights and the plausibility flags; :func:`write_all` writes ``table3.csv/.md``,
+optima (:mod:`jaxpitch.sensitivity`), the torques, Table 3 and its relative error against the paper in
+both readings, the grouping (the paper's sign criterion, the margin rule and the rate rule), the
+branch of each optimum (its distances from the initial motion and from the baseball's optimum), the
+pitch events against published ranges, the ball flights and the plausibility flags; :func:`write_all` writes ``table3.csv/.md``,
 ``summary.json``, ``motions.npz``, the model's markers per ball (``markers_<ball>.csv``,
 ``markers_<ball>.trc``; ``markers_<ball>.c3d`` with ``c3d=True``: :mod:`jaxpitch.markers`),
 the figures, ``animation.gif`` and ``report.md``, each atomically (an interrupted run
