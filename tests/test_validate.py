@@ -102,3 +102,25 @@ def test_session_pitch_and_body_mass_from_an_obp_file_name(tmp_path):
     assert validate.session_pitch_of(tmp_path / "mine.c3d", None) is None
     mass, where = validate.body_mass_of(name, "1830_1")
     assert mass == pytest.approx(186 * 0.45359237) and "file name" in where
+
+
+def test_the_default_motions_peak_kinetics_lie_in_obps_range(obp_dir):
+    """The synthetic initial motion, with a baseball until the paper's release rule, against OBP's 411 fastballs
+    (poi_metrics.csv, 5th-95th percentile), like with like (capture.validate): peak shoulder internal rotation
+    and elbow varus moments and the peak shoulder internal rotation and elbow extension velocities."""
+    import csv
+    import math
+
+    arm = default_arm()
+    m = default_motion(arm)
+    series, _ = validate._metrics(arm, m.q, float(m.dt), None)
+    ours = {"shoulder_internal_rotation_moment": float(np.max(series["ir_moment"])),
+            "elbow_varus_moment": float(np.max(series["varus_moment"])),
+            "max_shoulder_internal_rotational_velo": math.degrees(float(np.max(series["ir_velo"]))),
+            "max_elbow_extension_velo": math.degrees(float(np.max(series["elbow_ext_velo"])))}
+    with open(obp_dir / "poi_metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    for k, v in ours.items():
+        lab = np.array([float(r[k]) for r in rows if r[k] not in ("", "nan")])
+        lo, hi = np.percentile(lab, [5, 95])
+        assert lo <= v <= hi, (k, v, lo, hi)
