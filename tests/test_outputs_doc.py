@@ -220,3 +220,12 @@ def test_report_shows_both_grouping_rules_with_counts_and_table3_merit_and_branc
     lines = report.console_summary(rep)
     assert any(ln.startswith("branches (") for ln in lines)
     assert any(f"{n_sign}/2 by the paper's criterion, {n_margin}/2 by the margin rule" in ln for ln in lines)
+
+
+def test_every_ablation_csv_column_is_documented():
+    from jaxpitch.jobs.ablation import CSV_COLUMNS, _tables
+
+    csv_text, _ = _tables([], {}, {})
+    keys = csv_text.splitlines()[0].split(",")
+    assert keys == list(CSV_COLUMNS)
+    assert _undocumented(keys, _section("ablation")) == []

@@ -20,7 +20,6 @@ resumes where it stopped (finished runs are not redone). ``--verbose`` / ``--qui
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import logging
@@ -39,16 +38,16 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    ArgumentParser, add_logging_options, add_parallel_options, check_out_folder, hold_output, job_logger,
-    progress_every_of, run_guarded, setup_parallel,
+    job_logger, progress_every_of, run_guarded,
+)
+from jaxpitch.jobs.grid import (  # noqa: E402
+    OBP_DIR, budget_text, load_initial, start_study, study_parser, with_budget_overrides,
 )
 from jaxpitch.jobs.sweep_balls import FULL, config_of  # noqa: E402
 from jaxpitch import presets  # noqa: E402
 
-#: Where the captured pitches are read from (never copied into the repository).
-#: This file is jaxpitch/jobs/robustness.py: three folders up is the checkout, and shared/ sits beside it.
-CAPTURE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                            os.pardir, "shared", "data", "obp", "landmarks_1031.csv")
+#: Where the captured pitches are read from (never copied into the repository): the shared OBP folder.
+CAPTURE_FILE = os.path.join(OBP_DIR, "landmarks_1031.csv")
 
 #: The main job's settings (sweep_balls.FULL) and the variations.
 #: name -> (initial motion: "default" or an OBP pitch id, settings dict or None = no optimisation).
@@ -67,56 +66,15 @@ log = job_logger("robustness")
 INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "        ", "jaxpitch": "      "}
 
 
+#: The study's own input option (--capture) and its add_argument keywords.
+CAPTURE_OPTION = dict(metavar="FILE", default=None,
+                      help="OBP joint-centre CSV of the captured runs (default ../shared/data/obp/landmarks_1031.csv; "
+                           "when that default is absent its runs are skipped with a warning; a FILE given must exist "
+                           "and applies only to runs that start from a capture)")
+
+
 def parse_args(argv=None):
-    p = ArgumentParser(prog="python -m experiments.robustness", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", metavar="DIR", default=os.path.join("results", "robustness"),
-                   help="output folder (default results/robustness/)")
-    p.add_argument("--runs", metavar="NAMES", help=f"comma-separated subset of the grid (default all: {','.join(GRID)})")
-    p.add_argument("--balls", metavar="NAMES",
-                   help=f"comma-separated subset of the Table 2 balls (default all: {','.join(presets.BALL_ORDER)})")
-    p.add_argument("--capture", metavar="FILE", default=None,
-                   help="OBP joint-centre CSV of the captured runs (default ../shared/data/obp/landmarks_1031.csv; "
-                        "when that default is absent its runs are skipped with a warning; a FILE given must exist "
-                        "and applies only to runs that start from a capture)")
-    p.add_argument("--max-iter", type=int, metavar="N", help="override every optimised run's BFGS iterations per inner loop")
-    p.add_argument("--max-outer", type=int, metavar="N", help="override every optimised run's outer iterations")
-    p.add_argument("--n-basis", type=int, metavar="K", help="override every optimised run's B-splines per joint")
-    add_logging_options(p, progress_every=True)
-    add_parallel_options(p)
-    return p.parse_args(argv)
-
-
-def _names(text, known, what):
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names:
-        raise ValueError(f"--{what}: expected at least one name, got {text!r}")
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise ValueError(f"--{what}: unknown {', '.join(unknown)}; known: {', '.join(known)}")
-    return list(dict.fromkeys(names))
-
-
-def _initial(source, capture, cache):
-    """(arm, motion, description) of an initial motion; captures are fitted once."""
-    from jaxpitch.model import default_arm
-    from jaxpitch.motion import default_motion
-
-    if source not in cache:
-        if source == "default":
-            arm = default_arm()
-            cache[source] = (arm, default_motion(arm), "jaxpitch default fastball")
-        else:
-            from jaxpitch.capture import CaptureError, load_motion
-
-            if not os.path.isfile(capture):
-                raise FileNotFoundError(f"--capture {capture}: file not found")
-            try:
-                motion, fit = load_motion(capture, pitch=source, return_fit=True)
-            except CaptureError as e:  # the message names the file; say which option and pitch read it
-                raise CaptureError(f"--capture (OBP pitch {source}): {e}") from None
-            cache[source] = (fit.arm, motion, f"OBP pitch {source}")
-    return cache[source]
+    return study_parser("robustness", __doc__, GRID, {"--capture": CAPTURE_OPTION}).parse_args(argv)
 
 
 def _labels(arm, t, qs, names, balls):
@@ -176,29 +134,14 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from jaxpitch.balls import BALLS
     from jaxpitch.files import atomic_write_text
     from jaxpitch.optimize import status_name
     from jaxpitch.sweep import run_sweep
 
-    par = setup_parallel(args)  # before any computation: the device count is fixed at JAX's start
-    runs = _names(args.runs, list(GRID), "runs") if args.runs is not None else list(GRID)
-    names = _names(args.balls, list(BALLS), "balls") if args.balls is not None else list(presets.BALL_ORDER)
-    for k in ("max_iter", "max_outer", "n_basis"):
-        v = getattr(args, k)
-        if v is not None and v < 1:
-            raise ValueError(f"--{k.replace('_', '-')}: expected a positive integer, got {v}")
-    capture, skipped = _capture_of(args, runs)
-    check_out_folder(args.out)
-    balls = {n: BALLS[n] for n in names}
-    out = os.path.abspath(args.out)
-    from jaxpitch.jobs.cli import set_resume_hint  # an interrupt's line names them and how to resume
-    set_resume_hint(os.path.join(out, "runs", "*", "checkpoint.npz"), flag=None)  # every run resumes by itself
-    os.makedirs(out, exist_ok=True)
-    hold_output(out)  # one run per folder until the job ends
+    par, runs, names, balls, out, (capture, skipped) = start_study(args, GRID, _capture_of)
     cache = {}
     for source in dict.fromkeys(GRID[r][0] for r in runs if r not in skipped):
-        _initial(source, capture, cache)  # every capture read and fitted before the first optimisation
+        load_initial(source, cache, file=capture)  # every capture read and fitted before the first optimisation
     log.info(f"robustness: {len(runs)} runs x {len(presets.HAND_END_POINTS)} hand-end points x {len(names)} balls; output {out}")
     t0 = time.perf_counter()
     results = {}
@@ -207,18 +150,15 @@ def _run(args) -> int:
         if run in skipped:
             log.warning(f"[{k}/{len(runs)}] {run}: skipped, {skipped[run]}")
             continue
-        arm, motion, desc = _initial(source, capture, cache)
+        arm, motion, desc = load_initial(source, cache, file=capture)
         if settings is None:
             qs = np.broadcast_to(np.asarray(motion.q), (len(names),) + motion.q.shape)
             status = ["not optimised"] * len(names)
             settings_txt = "no optimisation"
         else:
-            s = dict(settings)
-            for key in ("max_iter", "max_outer", "n_basis"):
-                if getattr(args, key) is not None:
-                    s[key] = getattr(args, key)
+            s = with_budget_overrides(settings, args)
             config = config_of(s, progress_every_of(args))
-            settings_txt = f"{s['n_basis']} B-splines, <= {s['max_iter']} BFGS iterations, <= {s['max_outer']} outer"
+            settings_txt = budget_text(s)
             log.info(f"  [{k}/{len(runs)}] {run}: {desc}, {settings_txt} ...")
             res = run_sweep(arm, motion, balls, config, out_dir=os.path.join(out, "runs", run), resume=True,
                             progress=logging.getLogger("jaxpitch.sweep").info, devices=par.devices)
