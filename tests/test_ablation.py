@@ -130,3 +130,20 @@ def test_every_row_changes_one_thing_against_the_default():
     zero = [n for n in ablation.GRID if n.endswith("_zero")]
     assert zero == ["w2_zero", "w3_zero", "w4_zero"]
     assert len([n for n in ablation.GRID if n.startswith("c3d_")]) == 12
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--runs", ""], "--runs: expected at least one name"),
+    (["--balls", "golf,moon"], "--balls: unknown moon"),
+    (["--max-outer", "0"], "--max-outer: expected a positive integer"),
+    (["--runs", "capture_1031_2", "--obp", "/nonexistent"], "--obp /nonexistent: not a folder"),
+    (["--runs", "default,w4_zero", "--obp", "."], "--obp: only applies to the runs that start from a capture"),
+    # the only runs asked for need captures that are not there: nothing valid to do is an error, not empty tables
+    (["--runs", "c3d_000874", "--obp", "{tmp}"], "nothing to run: --runs c3d_000874 all start from captures"),
+])
+def test_bad_arguments_one_line_error(tmp_path, capsys, argv, message):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    rc = ablation.main(argv + ["--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err and err.count("\n") == 1
+    assert not os.path.exists(tmp_path / "out")
