@@ -264,7 +264,7 @@ def _run(args) -> int:
         left = sum(1 for r in runs[k:] if r not in skipped)
         b = cached["balls"]
         log.info(f"{head} ({spent[-1]:.0f} s, total {time.perf_counter() - t0:.0f} s"
-                 + (f", ETA <= {left * max(spent):.0f} s" if left else "") + "): "
+                 + (f", ETA ~{left * sum(spent) / len(spent):.0f} s at this pace" if left else "") + "): "
                  + f"converged {sum(v['converged'] for v in b.values())}/{len(b)}, branches "
                  + _branch_counts(b))
         csv_text, md_text = _tables(runs, results, skipped)  # after every run: a partial study has its tables
