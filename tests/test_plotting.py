@@ -443,7 +443,8 @@ def test_write_figures_writes_every_format_and_keeps_the_boolean_animation(tmp_p
     from jaxpitch import report
 
     rep = _report(["golf"])
-    files = report.write_figures(rep, str(tmp_path), animation=True, formats=("png", "pdf", "svg"))
+    # 4 frames: the animation's length is test_animate_3d_frames_are_limited_and_default_gif_is_small's (60 cost ~4 s)
+    files = report.write_figures(rep, str(tmp_path), animation=True, formats=("png", "pdf", "svg"), animation_frames=4)
     stems = ["joint_angles_golf", "velocity_golf", "joint_torque_golf"] + list(report.FIGURES)
     expected = [f"{s}.{e}" for s in stems for e in ("png", "pdf", "svg")] + ["animation.gif"]
     assert [os.path.basename(f) for f in files] == expected
