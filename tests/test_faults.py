@@ -298,6 +298,11 @@ def _outputs(folder):
                 files=sorted(p.name for p in folder.iterdir() if not p.name.startswith("checkpoint")))
 
 
+#: On the worker of tests/test_logging.py's and tests/test_signals.py's CLI runs (its group): they run the main
+#: job with XLA's quick compilation, and these settings are tests/test_signals.py's, so whichever comes first
+#: fills the compile cache with the optimiser, the finite-difference check and the analysis for the others
+#: (the same programs, compiled at once by two workers, were compiled twice).
+@pytest.mark.xdist_group("main_job_runs")
 def test_kill_9_at_a_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path):
     import csv
     import json

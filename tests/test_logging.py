@@ -19,8 +19,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "jaxpitch"
 #: The CLI's persistent compilation cache for the tests (tests/test_sweep.py's).
 CACHE = os.environ["JAXPITCH_CACHE_DIR"]  # the suite's compile cache (tests/conftest.py)
-#: One xdist worker runs this module, so its compiled sweep step is built once.
-pytestmark = pytest.mark.xdist_group("logging")
+#: One xdist worker runs this module, so its compiled sweep step is built once; the group also holds the main
+#: job's quick-compiled CLI runs of tests/test_faults.py and tests/test_signals.py, whose finite-difference check
+#: and analysis are this module's CLI runs' programs (compiled once, then read from the compile cache).
+pytestmark = pytest.mark.xdist_group("main_job_runs")
 
 
 def _library_files():

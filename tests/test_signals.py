@@ -83,6 +83,7 @@ def _finished(checkpoint, announced):
     return f"{lo}-{hi} outer iterations done" if lo != hi else f"{hi} outer iteration(s) done"
 
 
+@pytest.mark.xdist_group("main_job_runs")  # with tests/test_faults.py's kill test: the same programs (see there)
 def test_sigint_then_sigterm_then_resume_to_the_end(tmp_path):
     out = tmp_path / "run"
     checkpoint = out / "checkpoint.npz"
