@@ -38,7 +38,7 @@ from jaxpitch.jobs.compile_flags import prefer_fast_compile  # noqa: E402
 prefer_fast_compile()  # before the first computation: XLA reads its flags once
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    job_logger, progress_every_of, run_guarded,
+    STUDY_INDENT, job_logger, progress_every_of, run_guarded,
 )
 from jaxpitch.jobs.grid import (  # noqa: E402
     OBP_DIR, budget_text, load_initial, start_study, study_parser, with_budget_overrides,
@@ -128,7 +128,7 @@ RESULT_FORMAT = 1
 RESULT = "result.json"
 #: The job's own lines; the sweeps' (jaxpitch.sweep, jaxpitch.bfgs) are indented under them.
 log = job_logger("ablation")
-INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "        ", "jaxpitch": "      "}
+INDENT = STUDY_INDENT
 #: Table 3 columns compared with the paper (analysis.TABLE3_MERIT_COLUMNS) and their short names.
 MERIT_SHORT = {"elbow_max_speed": "elbow", "wrist_max_speed": "wrist", "hand_max_speed": "hand",
                "ball_release_speed": "speed", "release_time": "t_rel"}

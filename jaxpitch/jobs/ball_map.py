@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 from jaxpitch import presets  # noqa: E402
 from jaxpitch.jobs.cli import (  # noqa: E402
     ArgumentParser, add_logging_options, add_parallel_options, check_out_folder, hold_output, job_logger,
-    progress_every_of, run_guarded, setup_parallel,
+    STUDY_INDENT, progress_every_of, run_guarded, setup_parallel,
 )
 from jaxpitch.jobs.robustness import CAPTURE_FILE  # noqa: E402
 from jaxpitch.jobs.sweep_balls import (  # noqa: E402
@@ -53,7 +53,7 @@ from jaxpitch.jobs.sweep_balls import (  # noqa: E402
 QUICK = dict(grid=2, n_basis=6, max_iter=3, max_outer=1)
 #: The job's own lines; the sweeps' (jaxpitch.ballmap, jaxpitch.sweep, jaxpitch.bfgs) indented under them.
 log = job_logger("ball_map")
-INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "        ", "jaxpitch": "      "}
+INDENT = STUDY_INDENT
 
 
 def parse_args(argv=None):

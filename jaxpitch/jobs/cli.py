@@ -60,6 +60,8 @@ BAD_INPUT = (ValueError, ImportError, OSError, KeyError)
 VERBOSE_PROGRESS_EVERY = 50
 #: Indentation of the library's lines under the job's own (logger name prefix -> indent); longest prefix wins.
 INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "    ", "jaxpitch": "  "}
+#: The indent of a study's lines (robustness, ablation, ball map): its sweeps' lines nest one level deeper.
+STUDY_INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "        ", "jaxpitch": "      "}
 
 
 def _name(prog: str) -> str:

@@ -25,6 +25,7 @@ import math
 import pathlib
 import sys
 import time
+import warnings
 
 import jax
 
@@ -183,8 +184,6 @@ def run(args) -> int:
             raise ValueError("--save-q: only with one pitch (it writes DIR/motion_q.csv)")
         rows, t0 = [], time.monotonic()
         for k, (f, pitch) in enumerate(inputs):
-            import warnings  # noqa: PLC0415
-
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", validate.CaptureWarning)
                 motion, rep = _load(f, pitch, kwargs)

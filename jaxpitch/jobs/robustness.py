@@ -38,7 +38,7 @@ prefer_fast_compile()  # before the first computation: XLA reads its flags once
 import numpy as np  # noqa: E402
 
 from jaxpitch.jobs.cli import (  # noqa: E402
-    job_logger, progress_every_of, run_guarded,
+    STUDY_INDENT, job_logger, progress_every_of, run_guarded,
 )
 from jaxpitch.jobs.grid import (  # noqa: E402
     OBP_DIR, budget_text, load_initial, start_study, study_parser, with_budget_overrides,
@@ -63,7 +63,7 @@ GRID = {
 }
 #: The job's own lines; the sweeps' (jaxpitch.sweep, jaxpitch.bfgs) are indented under them (:data:`INDENT`).
 log = job_logger("robustness")
-INDENT = {"jaxpitch.jobs": "", "jaxpitch.bfgs": "        ", "jaxpitch": "      "}
+INDENT = STUDY_INDENT
 
 
 #: The study's own input option (--capture) and its add_argument keywords.
